@@ -105,11 +105,11 @@ class Simulation:
     # ---- set-up -------------------------------------------------------------------------
     def _allocate_events(self):
         n = self.scene.n_particles
-        self.head = np.empty(self.nc * self.nc, dtype=np.int64)  # first particle of each cell
+        self.head = np.empty(self.nc * self.nc, dtype=np.int32)  # first particle of each cell
         self.Q = np.empty((n, E.NQ))  # collision-candidate and cell-crossing times
-        self.I = np.zeros((n, E.NI), dtype=np.int64)  # events, cell lists, heap positions, collision counters
+        self.I = np.zeros((n, E.NI), dtype=np.int32)  # events, cell lists, heap positions, collision counters
         self.hk = np.empty(n)  # event times in heap order: min(candidate, crossing) of particle hid[k]
-        self.hid = np.empty(n, dtype=np.int64)
+        self.hid = np.empty(n, dtype=np.int32)
 
     def _rescale_to_vbar0(self):
         P = self.P
