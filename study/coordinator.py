@@ -137,6 +137,7 @@ class RunExecutor:
         self._conn = None
         self._current: tuple[RunSpec, int, float] | None = None
         self._inbox: list = []
+        self._used = False  # a run was submitted to the helper
 
     @property
     def busy(self) -> bool:
@@ -167,6 +168,7 @@ class RunExecutor:
         if self.busy:
             raise RuntimeError("RunExecutor is busy")
         self._current = (run, attempt, time.time())
+        self._used = True
         if self.in_process:
             from study.runner import run_safely
 
@@ -242,7 +244,11 @@ class RunExecutor:
         return rec
 
     def close(self) -> None:
-        if self._proc is not None:
+        if self._proc is not None and not self._used:
+            # never given a run (e.g. the campaign was refused): no need to wait for its start-up
+            self._proc.kill()
+            self._proc.join()
+        elif self._proc is not None:
             try:
                 self._conn.send(None)
             except (BrokenPipeError, OSError):
@@ -609,15 +615,21 @@ def run_campaign(
     t0 = time.monotonic()
     stream = sys.stderr if stream is None else stream
     if comm.rank != 0:
+        # the helper process imports the engine while rank 0 prepares the campaign
+        executor = RunExecutor(directory, comm.rank, host, in_process=in_process).start()
         code, _msg = comm.bcast(None, root=0)
         if code != EXIT_OK:
+            executor.close()
             return CampaignResult(code)
-        n = _work(comm, directory, host, in_process)
+        n = _work(comm, executor)
         _polite_barrier(comm)
         return CampaignResult(EXIT_OK, runs_by_rank={comm.rank: n}, wall_time=time.monotonic() - t0)
 
     with ExitStack() as stack:
         status = (EXIT_OK, "")
+        # started first: the helper's imports and kernel loading overlap with the preparation
+        executor = RunExecutor(directory, 0, host, in_process=in_process).start()
+        stack.callback(executor.close)
         try:
             if not isinstance(spec, CampaignSpec):
                 spec = load_spec(spec)
@@ -659,8 +671,6 @@ def run_campaign(
                 f"study: warning: {run.label} ({run.run_id[:12]}) has an impossible scene and will "
                 f"fail: {msg}\n"
             )
-        executor = RunExecutor(directory, 0, host, in_process=in_process).start()
-        stack.callback(executor.close)
         display = ProgressDisplay(len(spec.runs), stream=stream, enabled=show_progress)
         co = _Coordinator(comm, spec, directory, catalogue, todo, executor, display)
         loop_started = time.time()
@@ -701,9 +711,9 @@ def run_campaign(
         )
 
 
-def _work(comm, directory: Path, host: str, in_process: bool) -> int:
+def _work(comm, executor: RunExecutor) -> int:
     """Worker loop (rank >= 1): request, run, report, until told to stop. Returns runs done."""
-    executor = RunExecutor(directory, comm.rank, host, in_process=in_process).start()
+    host = executor.host
     n = 0
     try:
         comm.send({"host": host}, dest=0, tag=TAG_REQUEST)

@@ -1,11 +1,13 @@
 """Coordinator benchmark (a script, not a test): parallel efficiency and per-run overhead.
 
-    python tests/benchmarks/bench_coordinator.py            # full (about 1.5 minutes on 2 cores)
+    python tests/benchmarks/bench_coordinator.py            # full (about 3 minutes on 2 cores)
     python tests/benchmarks/bench_coordinator.py --quick
 
-1. Efficiency: 8 equal runs (N = 10000, r = 0.9, tau to 100, different seeds; ~3 s each) with
-   ``mpiexec -n 1`` and
+1. Efficiency: 8 equal runs (r = 0.9, tau to 100, different seeds) with ``mpiexec -n 1`` and
    ``mpiexec -n 2``; target wall(2 ranks) <= 0.55 wall(1 rank). Rank 0 coordinates *and* runs.
+   Two run lengths: N = 40000 (about 8 s a run, the headline: campaign runs are longer still)
+   and N = 10000 (about 1.6 s a run), which shows the fixed cost of a campaign (mpiexec start,
+   imports, the helper process loading the engine: about 1 s whatever the number of ranks).
 2. Overhead: many tiny runs on 4 ranks (oversubscribed on a 2-core machine). Overhead per run =
    (T_loop * ranks - sum of run wall times) / runs: rank-seconds spent outside runs (messages,
    catalogue, helper-process hand-over, waiting), T_loop = the coordinator loop's duration
@@ -163,23 +165,27 @@ def main(argv=None) -> int:
         )
 
         # 1. efficiency
-        n, tau_max = (2000, 30.0) if args.quick else (10000, 100.0)
-        spec = write_spec(tmp, runs=8, n=n, tau_max=tau_max, samples=20, equilibrate=200)
-        walls = {}
-        for ranks in (1, 2):
-            out = tmp / f"eff{ranks}"
-            cmd_wall = campaign(spec, out, ranks)
-            t_loop, run_sum, runs, per_rank, _, _ = loop_stats(out)
-            walls[ranks] = (cmd_wall, t_loop)
+        sizes = (2000,) if args.quick else (40000, 10000)
+        tau_max = 30.0 if args.quick else 100.0
+        for n in sizes:
+            spec = write_spec(tmp, runs=8, n=n, tau_max=tau_max, samples=20, equilibrate=200)
+            walls = {}
+            for ranks in (1, 2):
+                out = tmp / f"eff{ranks}-{n}"
+                cmd_wall = campaign(spec, out, ranks)
+                t_loop, run_sum, runs, per_rank, _, startup = loop_stats(out)
+                walls[ranks] = (cmd_wall, t_loop, run_sum)
+                print(
+                    f"efficiency: 8 runs N={n} on {ranks} rank(s): command {cmd_wall:6.2f} s, "
+                    f"campaign loop {t_loop:6.2f} s, sum of run walls {run_sum:6.2f} s, "
+                    f"first run after {startup:.2f} s, runs per rank {per_rank}"
+                )
             print(
-                f"efficiency: 8 runs N={n} on {ranks} rank(s): command {cmd_wall:6.2f} s, "
-                f"campaign loop {t_loop:6.2f} s, sum of run walls {run_sum:6.2f} s, "
-                f"runs per rank {per_rank}"
+                f"efficiency: N={n}, {walls[1][2] / 8:.1f} s a run: wall(2 ranks)/wall(1 rank) = "
+                f"{walls[2][0] / walls[1][0]:.3f} (command), {walls[2][1] / walls[1][1]:.3f} "
+                f"(campaign loop); target <= 0.55; runs are {walls[2][2] / walls[1][2]:.3f}x "
+                "slower each with both cores busy"
             )
-        print(
-            f"efficiency: wall(2 ranks)/wall(1 rank) = {walls[2][0] / walls[1][0]:.3f} (command), "
-            f"{walls[2][1] / walls[1][1]:.3f} (campaign loop); target <= 0.55"
-        )
 
         # 2. overhead per run
         tiny = 60 if args.quick else 200

@@ -132,6 +132,43 @@ def test_checkpoint_restart_continues_bitwise(tmp_path):
     np.testing.assert_array_equal(a.collision_counts, b.collision_counts)
 
 
+def test_checkpoint_with_int64_indices_of_earlier_versions_continues_bitwise(tmp_path):
+    """Checkpoints written before the index arrays became int32 are read and continue identically."""
+    import h5py
+
+    scene = Scene(n_particles=400, packing_fraction=0.3, restitution=0.9, tc=1e-5, seed=3)
+    a = Simulation(scene, bookkeeping={"counts"})
+    a.equilibrate(5)
+    a.advance_to(scene.t_of(1.0))
+    a.save_checkpoint(tmp_path / "c.h5")
+    with h5py.File(tmp_path / "c.h5", "r+") as f:
+        for name in ("I", "head", "hid", "ccount0"):
+            data = f[name][()].astype(np.int64)
+            del f[name]
+            f.create_dataset(name, data=data)
+    b = Simulation.from_checkpoint(tmp_path / "c.h5")
+    assert b.I.dtype == np.int32 and b.hid.dtype == np.int32
+    t2 = scene.t_of(10.0)
+    a.advance_to(t2)
+    b.advance_to(t2)
+    np.testing.assert_array_equal(a.positions, b.positions)
+    np.testing.assert_array_equal(a.collision_counts, b.collision_counts)
+
+
+def test_collision_counts_survive_int32_counter_wrap_around():
+    scene = Scene(n_particles=200, packing_fraction=0.2, seed=1)
+    sim = Simulation(scene, bookkeeping={"counts"})
+    sim.equilibrate(2)
+    # put every counter just below the int32 limit, as after 2^31 collisions of a particle
+    offset = np.int32(np.iinfo(np.int32).max - 3)
+    sim.I[:, E.CC] += offset
+    sim.ccount0 += offset
+    sim.advance_to(scene.t_of(3.0))
+    counts = sim.collision_counts
+    assert np.any(sim.I[:, E.CC] < 0)  # wrapped
+    assert counts.min() >= 0 and counts.sum() == 2 * sim.collisions
+
+
 def test_inelastic_collapse_without_tc_is_detected():
     sim = Simulation(Scene(n_particles=1000, packing_fraction=0.4, restitution=0.3, tc=0.0, seed=2))
     with pytest.raises(InelasticCollapseError, match="inelastic collapse"):
