@@ -19,14 +19,20 @@ Algorithm (Lubachevsky, J. Comput. Phys. 94 (1991) 255, as in the paper's ref. [
 * Cell list (cells of side >= largest diameter, doubly linked lists) with cell-crossing events. Images
   are chosen by the cell offset, not the minimum image, so boxes of one or two cells are exact too.
 * One event per particle (earliest of its predicted collision and its cell crossing), kept in an
-  indexed binary min-heap; lazy invalidation: a collision event stores the partner's collision counter
+  indexed 4-ary min-heap with the keys inline; lazy invalidation: a collision event stores the partner's collision counter
   at prediction time and is discarded (the particle re-predicted) when the counter has moved.
 * Time origin shift: :func:`synchronise` advances all particles to a common time and subtracts it from
   every stored time, so event times stay small numbers and precision does not degrade in long runs.
 
-State layout (structure of one 64-byte row per particle, for cache locality)::
+State layout (one row per particle and array, for cache locality)::
 
-    P[i] = (x, y, vx, vy, tl, radius, inv_mass, t_last)
+    P[i] = (x, y, vx, vy, tl, radius, inv_mass, t_last)      float64, 64 bytes
+    Q[i] = (candidate time, crossing time)                   float64, 16 bytes
+    I[i] = (cp, cpc, xk, cell, next, prev, heap pos, count)  int32, 32 bytes
+
+Indices are int32 (N <= 1e9, at most 2^31 - 1 cells): half the memory traffic of int64, which is what
+limits the event rate once the state outgrows the L2 cache (N >~ 3e4). Above :data:`PREFETCH_MIN_N`
+the loop also prefetches the likely next event's data while it processes the current one.
 
 All kernels are ``@njit(cache=True)``; the event loop is built by :func:`make_advance` for a frozen set
 of compile-time flags so that bookkeeping nobody asked for is not compiled into the loop.
@@ -38,7 +44,10 @@ import functools
 import math
 
 import numpy as np
-from numba import njit
+from llvmlite import ir
+from numba import njit, types
+from numba.core import cgutils
+from numba.extending import intrinsic
 
 from solver.jitconf import JIT
 
@@ -48,7 +57,7 @@ NCOL = 8
 # Columns of Q (float64): collision-candidate time, cell-crossing time
 CT, XT = range(2)
 NQ = 2
-# Columns of I (int64 row of 64 bytes per particle: events and cells)
+# Columns of I (int32 row of 32 bytes per particle: events and cells)
 #   CP: candidate partner (-1: none), CPC: partner's collision counter at prediction, XK: crossing direction,
 #   CELL, NXT, PRV: cell and doubly linked cell list, HPOS: position in the heap, CC: collision counter
 CP, CPC, XK, CELL, NXT, PRV, HPOS, CC = range(8)
@@ -64,6 +73,11 @@ N_STATS = 8
 F_VIRIAL, F_DISSIPATED = range(2)
 N_FSTATS = 4
 
+#: Smallest N for which the event loop prefetches the next event's data: about 4 % faster at
+#: N = 1e5 and 5 % at 1e6, but 3-6 % slower at N <= 3e4, where the state fits in the L2 cache
+#: (A/B medians, ``python -m solver.bench``, 2-core Xeon VM, 2026-12-13).
+PREFETCH_MIN_N = 50_000
+
 # Return codes of advance
 DONE, NEED_SYNC, COLLAPSE, MAX_EVENTS = 0, 1, 2, 3
 
@@ -72,6 +86,62 @@ DONE, NEED_SYNC, COLLAPSE, MAX_EVENTS = 0, 1, 2, 3
 COLLAPSE_DT = 1e-10
 #: Number of consecutive rapid inelastic collisions of one particle that means inelastic collapse.
 COLLAPSE_STREAK = 2000
+
+
+# ----------------------------------------------------------------------------------------------
+# software prefetch
+# ----------------------------------------------------------------------------------------------
+@intrinsic
+def prefetch(typingctx, arr, idx):
+    """Hint the CPU to fetch the cache line of ``arr[idx]`` (1-D) or ``arr[idx, 0]`` (2-D).
+
+    ``llvm.prefetch`` (read, high locality): no effect on results, only on when memory arrives. The
+    event loop uses it to fetch the rows of the next event's particle while the current event is
+    processed, which hides memory latency at large N (the state no longer fits in the caches).
+    """
+    if not isinstance(arr, types.Array) or arr.ndim not in (1, 2) or not isinstance(idx, types.Integer):
+        return None
+    sig = types.void(arr, idx)
+
+    def codegen(context, builder, signature, args):
+        aryty, idxty = signature.args
+        ary = context.make_array(aryty)(context, builder, args[0])
+        inds = [context.cast(builder, args[1], idxty, types.intp)]
+        if aryty.ndim == 2:
+            inds.append(context.get_constant(types.intp, 0))
+        ptr = cgutils.get_item_pointer2(
+            context, builder, data=ary.data, shape=cgutils.unpack_tuple(builder, ary.shape),
+            strides=cgutils.unpack_tuple(builder, ary.strides), layout=aryty.layout, inds=inds,
+            wraparound=False, boundscheck=False)
+        i8p = ir.IntType(8).as_pointer()
+        i32 = ir.IntType(32)
+        fnty = ir.FunctionType(ir.VoidType(), [i8p, i32, i32, i32])
+        fn = cgutils.get_or_insert_function(builder.module, fnty, "llvm.prefetch.p0")
+        builder.call(fn, [builder.bitcast(ptr, i8p), ir.Constant(i32, 0), ir.Constant(i32, 3),
+                          ir.Constant(i32, 1)])
+        return context.get_dummy_value()
+
+    return sig, codegen
+
+
+@njit(**JIT)
+def prefetch_neighbourhood(P, I, head, i, nc):
+    """Second prefetch stage for particle i (its I row requested earlier): the rows of its collision
+    candidate and the cell-list heads of its 3 x 3 cell block."""
+    pn = I[i, CP]
+    if pn >= 0:
+        prefetch(P, pn)
+        prefetch(I, pn)
+    c = I[i, CELL]
+    cy = c // nc
+    cx = c % nc
+    for oy in range(-1, 2):
+        yy = cy + oy
+        if yy < 0:
+            yy += nc
+        elif yy >= nc:
+            yy -= nc
+        prefetch(head, yy * nc + cx)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -389,7 +459,8 @@ def image_shift(P, i, j, L):
 
 
 @functools.lru_cache(maxsize=None)
-def make_advance(use_tc: bool, track_last: bool, track_virial: bool, detect_collapse: bool):
+def make_advance(use_tc: bool, track_last: bool, track_virial: bool, detect_collapse: bool,
+                 prefetch_next: bool = False):
     """Build the event loop for one set of compile-time flags (memoised: a new closure is a new compile).
 
     Flags
@@ -399,6 +470,8 @@ def make_advance(use_tc: bool, track_last: bool, track_virial: bool, detect_coll
     track_virial : accumulate the collisional virial sum(sigma |dP|) for the pressure.
     detect_collapse : stop with status COLLAPSE when a particle makes COLLAPSE_STREAK consecutive
         rapid inelastic collisions (inelastic collapse, paper Sec. 2.3).
+    prefetch_next : prefetch the rows and cells of the likely next event's particle (see
+        :func:`prefetch`); pays at large N only (:data:`PREFETCH_MIN_N`).
     """
     keep_last = use_tc or track_last
 
@@ -422,6 +495,20 @@ def make_advance(use_tc: bool, track_last: bool, track_virial: bool, detect_coll
                 break
             n_ev += 1
             stats[S_SINCE_SYNC] += 1
+            # the next event is most likely the earliest child of the root: fetch its rows now
+            nh = hk.shape[0]
+            nxt = i
+            if prefetch_next and nh > 1:
+                cn = 1
+                kn = hk[1]
+                for cc in range(2, min(HEAP_D + 1, nh)):
+                    if hk[cc] < kn:
+                        kn = hk[cc]
+                        cn = cc
+                nxt = hid[cn]
+                prefetch(P, nxt)
+                prefetch(I, nxt)
+                prefetch(Q, nxt)
             if Q[i, CT] <= Q[i, XT]:
                 j = I[i, CP]
                 if I[j, CC] != I[i, CPC]:
@@ -449,6 +536,8 @@ def make_advance(use_tc: bool, track_last: bool, track_virial: bool, detect_coll
                 I[i, CC] += 1
                 I[j, CC] += 1
                 stats[S_COLL] += 1
+                if prefetch_next:
+                    prefetch_neighbourhood(P, I, head, nxt, nc)
                 heap_update(hk, hid, I, i, predict(P, Q, I, i, t, FULL, nc, w, L, head))
                 heap_update(hk, hid, I, j, predict(P, Q, I, j, t, FULL, nc, w, L, head))
                 if detect_collapse:
@@ -498,6 +587,8 @@ def make_advance(use_tc: bool, track_last: bool, track_virial: bool, detect_coll
                         P[i, Y] = L
                 cell_remove(head, I, i)
                 cell_insert(head, I, i, cy * nc + cx)
+                if prefetch_next:
+                    prefetch_neighbourhood(P, I, head, nxt, nc)
                 heap_update(hk, hid, I, i, predict(P, Q, I, i, t, kind, nc, w, L, head))
         return status, n_ev
 
