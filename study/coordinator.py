@@ -342,6 +342,8 @@ def prepare(
                             final_energy=summary.get("final_energy"),
                             collisions_per_second=summary.get("collisions_per_second"),
                             stop_reason=summary.get("stop_reason"),
+                            # the catalogue may not have seen the attempt yet (batched writes)
+                            attempts=max(int(row.attempts or 0), int(summary.get("attempts") or 1)),
                         )
                     cat.checkpoint_file(directory, run.run_id).unlink(missing_ok=True)
                     continue
