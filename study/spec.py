@@ -132,16 +132,25 @@ class RunSpec:
         }
 
     def expected_cost(self, tau: float | None = None) -> float:
-        """Expected work in particle-collisions, N * (equilibrate + 4/(1-r^2) ln(1 + tau)).
+        """Expected work in particle-collisions (2 per pair collision), used to hand out the longest
+        runs first, for in-run progress and for ETAs; *tau* defaults to tau_max::
 
-        From Haff's law (Luding 2002, Eq. (3)) the per-particle collision rate is
-        t_E(0)^-1 / (1 + tau), and dtau/dt = (1 - r^2) / (4 t_E(0)). Used to hand out the
-        longest runs first and for ETAs; *tau* defaults to tau_max.
+            N * (equilibrate + 4/(1 - r^2) ln(1 + tau) + 2 (1 - r^2) tau)
+
+        The logarithm is the homogeneous cooling state: from Haff's law (Luding 2002, Eq. (3)) the
+        per-particle collision rate is t_E(0)^-1 / (1 + tau) and dtau/dt = (1 - r^2) / (4 t_E(0)).
+        The linear term is empirical, for the cluster regime, where collisions go on at a rate that
+        hardly falls (dense clusters): fitted to the collisions of our N = 1e4 and N = 99856 campaigns
+        (nu = 0.25, r = 0.6-0.9, tc = 1e-5 s, tau <= 4000; jobs/demo.toml, jobs/luding2002.toml), it is
+        within a factor 0.45-1.4 of the measured cost there, where the logarithm alone is low by up
+        to 125x (r = 0.6, tau = 4000) and put the longest runs last. Boxes too small for clusters to
+        grow (N <~ 2000) cost less than this.
         """
         n = float(self.params["n_particles"])
         r = float(self.params["restitution"])
-        tau = self.sampling.tau_max if tau is None else tau
-        cooling = 4.0 / max(1.0 - r * r, 1e-12) * math.log1p(max(tau, 0.0))
+        tau = self.sampling.tau_max if tau is None else max(float(tau), 0.0)
+        one_minus_r2 = max(1.0 - r * r, 1e-12)
+        cooling = 4.0 / one_minus_r2 * math.log1p(tau) + 2.0 * one_minus_r2 * tau
         return n * (self.equilibrate + cooling)
 
     def scene_error(self) -> str | None:

@@ -155,9 +155,28 @@ def test_expected_cost_and_longest_first_order():
     s = spec("[grid]\nrestitution = [0.9, 0.6]\nn_particles = [300, 600]\n")
     run = s.runs[0]
     r = run.params["restitution"]
-    assert run.expected_cost() == pytest.approx(300 * (10 + 4 / (1 - r * r) * math.log(11.0)))
+    cooling = 4 / (1 - r * r) * math.log(11.0) + 2 * (1 - r * r) * 10.0
+    assert run.expected_cost() == pytest.approx(300 * (10 + cooling))
     costs = [x.expected_cost() for x in runs_by_cost(s.runs)]
     assert costs == sorted(costs, reverse=True)
+
+
+def test_expected_cost_follows_a_real_run_into_the_cluster_regime():
+    """The cost model is within 3x of the collisions a run really makes at tau = 300, r = 0.6 (deep in
+    the cluster regime), where Haff's logarithm alone is more than 3x low."""
+    from solver import Scene, Simulation
+
+    base = BASE.replace("n_particles = 300", "n_particles = 4000\nrestitution = 0.6")
+    s = spec(base=base.replace("equilibrate = 10", "equilibrate = 20").replace("10.0", "300.0"))
+    run = s.runs[0]
+    sim = Simulation(Scene(n_particles=4000, packing_fraction=0.25, restitution=0.6, tc=1e-5, seed=1))
+    sim.equilibrate(20)
+    sim.advance_to(sim.scene.t_of(300.0))
+    measured = 2.0 * sim.collisions  # particle-collisions after equilibration
+    model = run.expected_cost() - 4000 * 20
+    haff = 4000 * 4 / (1 - 0.6**2) * math.log1p(300.0)
+    assert model / 3 <= measured <= 3 * model
+    assert measured > 3 * haff
 
 
 def test_load_spec_reports_missing_file():
