@@ -31,8 +31,8 @@ State layout (one row per particle and array, for cache locality)::
     I[i] = (cp, cpc, xk, cell, next, prev, heap pos, count)  int32, 32 bytes
 
 Indices are int32 (N <= 1e9, at most 2^31 - 1 cells): half the memory traffic of int64, which is what
-limits the event rate once the state outgrows the L2 cache (N >~ 3e4). Above :data:`PREFETCH_MIN_N`
-the loop also prefetches the likely next event's data while it processes the current one.
+limits the event rate once the state outgrows the L2 cache (N >~ 3e4); the heap's sift-down
+prefetches two levels ahead for the same reason (:func:`prefetch`).
 
 All kernels are ``@njit(cache=True)``; the event loop is built by :func:`make_advance` for a frozen set
 of compile-time flags so that bookkeeping nobody asked for is not compiled into the loop.
@@ -73,11 +73,6 @@ N_STATS = 8
 F_VIRIAL, F_DISSIPATED = range(2)
 N_FSTATS = 4
 
-#: Smallest N for which the event loop prefetches the next event's data: about 4 % faster at
-#: N = 1e5 and 5 % at 1e6, but 3-6 % slower at N <= 3e4, where the state fits in the L2 cache
-#: (A/B medians, ``python -m solver.bench``, 2-core Xeon VM, 2026-12-13).
-PREFETCH_MIN_N = 50_000
-
 # Return codes of advance
 DONE, NEED_SYNC, COLLAPSE, MAX_EVENTS = 0, 1, 2, 3
 
@@ -96,8 +91,11 @@ def prefetch(typingctx, arr, idx):
     """Hint the CPU to fetch the cache line of ``arr[idx]`` (1-D) or ``arr[idx, 0]`` (2-D).
 
     ``llvm.prefetch`` (read, high locality): no effect on results, only on when memory arrives. The
-    event loop uses it to fetch the rows of the next event's particle while the current event is
-    processed, which hides memory latency at large N (the state no longer fits in the caches).
+    heap's sift-down uses it to fetch the grandchildren's keys and ids while it compares the
+    children, which hides memory latency once the heap leaves the caches (1.07x at N = 1e5,
+    1.2x at N = 1e6, neutral at 1e3-1e4; A/B medians of ``python -m solver.bench``, 2026-12-13).
+    Prefetching the likely next event's particle rows and cells as well gained 1.0-1.03x on top
+    and 0.95x at N = 3e4: not kept.
     """
     if not isinstance(arr, types.Array) or arr.ndim not in (1, 2) or not isinstance(idx, types.Integer):
         return None
@@ -122,26 +120,6 @@ def prefetch(typingctx, arr, idx):
         return context.get_dummy_value()
 
     return sig, codegen
-
-
-@njit(**JIT)
-def prefetch_neighbourhood(P, I, head, i, nc):
-    """Second prefetch stage for particle i (its I row requested earlier): the rows of its collision
-    candidate and the cell-list heads of its 3 x 3 cell block."""
-    pn = I[i, CP]
-    if pn >= 0:
-        prefetch(P, pn)
-        prefetch(I, pn)
-    c = I[i, CELL]
-    cy = c // nc
-    cx = c % nc
-    for oy in range(-1, 2):
-        yy = cy + oy
-        if yy < 0:
-            yy += nc
-        elif yy >= nc:
-            yy -= nc
-        prefetch(head, yy * nc + cx)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -177,6 +155,11 @@ def heap_sift_down(hk, hid, I, k, key, i):
         c0 = HEAP_D * k + 1
         if c0 >= n:
             break
+        g0 = HEAP_D * c0 + 1  # grandchildren: 16 contiguous keys, fetched while this level is compared
+        if g0 < n:
+            prefetch(hk, g0)
+            prefetch(hk, g0 + 8)
+            prefetch(hid, g0)
         c = c0
         kc = hk[c0]
         cend = min(c0 + HEAP_D, n)
@@ -459,8 +442,7 @@ def image_shift(P, i, j, L):
 
 
 @functools.lru_cache(maxsize=None)
-def make_advance(use_tc: bool, track_last: bool, track_virial: bool, detect_collapse: bool,
-                 prefetch_next: bool = False):
+def make_advance(use_tc: bool, track_last: bool, track_virial: bool, detect_collapse: bool):
     """Build the event loop for one set of compile-time flags (memoised: a new closure is a new compile).
 
     Flags
@@ -470,8 +452,6 @@ def make_advance(use_tc: bool, track_last: bool, track_virial: bool, detect_coll
     track_virial : accumulate the collisional virial sum(sigma |dP|) for the pressure.
     detect_collapse : stop with status COLLAPSE when a particle makes COLLAPSE_STREAK consecutive
         rapid inelastic collisions (inelastic collapse, paper Sec. 2.3).
-    prefetch_next : prefetch the rows and cells of the likely next event's particle (see
-        :func:`prefetch`); pays at large N only (:data:`PREFETCH_MIN_N`).
     """
     keep_last = use_tc or track_last
 
@@ -495,20 +475,6 @@ def make_advance(use_tc: bool, track_last: bool, track_virial: bool, detect_coll
                 break
             n_ev += 1
             stats[S_SINCE_SYNC] += 1
-            # the next event is most likely the earliest child of the root: fetch its rows now
-            nh = hk.shape[0]
-            nxt = i
-            if prefetch_next and nh > 1:
-                cn = 1
-                kn = hk[1]
-                for cc in range(2, min(HEAP_D + 1, nh)):
-                    if hk[cc] < kn:
-                        kn = hk[cc]
-                        cn = cc
-                nxt = hid[cn]
-                prefetch(P, nxt)
-                prefetch(I, nxt)
-                prefetch(Q, nxt)
             if Q[i, CT] <= Q[i, XT]:
                 j = I[i, CP]
                 if I[j, CC] != I[i, CPC]:
@@ -536,8 +502,6 @@ def make_advance(use_tc: bool, track_last: bool, track_virial: bool, detect_coll
                 I[i, CC] += 1
                 I[j, CC] += 1
                 stats[S_COLL] += 1
-                if prefetch_next:
-                    prefetch_neighbourhood(P, I, head, nxt, nc)
                 heap_update(hk, hid, I, i, predict(P, Q, I, i, t, FULL, nc, w, L, head))
                 heap_update(hk, hid, I, j, predict(P, Q, I, j, t, FULL, nc, w, L, head))
                 if detect_collapse:
@@ -587,8 +551,6 @@ def make_advance(use_tc: bool, track_last: bool, track_virial: bool, detect_coll
                         P[i, Y] = L
                 cell_remove(head, I, i)
                 cell_insert(head, I, i, cy * nc + cx)
-                if prefetch_next:
-                    prefetch_neighbourhood(P, I, head, nxt, nc)
                 heap_update(hk, hid, I, i, predict(P, Q, I, i, t, kind, nc, w, L, head))
         return status, n_ev
 

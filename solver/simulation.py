@@ -155,8 +155,7 @@ class Simulation:
         track_last = bool(self.tc > 0.0 and self.r < 1.0) or "last_collision" in self.bookkeeping
         track_virial = "virial" in self.bookkeeping
         detect = bool(r < 1.0)
-        return E.make_advance(use_tc, track_last, track_virial, detect,
-                              self.scene.n_particles >= E.PREFETCH_MIN_N)
+        return E.make_advance(use_tc, track_last, track_virial, detect)
 
     def _run(self, t_stop_abs, r, tc, max_collisions=None):
         """Event loop until absolute time t_stop_abs (or max_collisions more collisions)."""

@@ -243,16 +243,3 @@ def test_exactly_touching_disks_moving_apart_do_not_collide():
     sim.advance_to(1e-3)
     assert sim.collisions == 0
 
-
-def test_prefetching_event_loop_gives_bitwise_the_same_trajectory(monkeypatch):
-    """The large-N event loop (software prefetch) only hints the CPU: same events, same state."""
-    scene = Scene(n_particles=3000, packing_fraction=0.3, restitution=0.8, tc=1e-5, seed=2)
-    states = []
-    for threshold in (10**12, 0):  # prefetch off, on
-        monkeypatch.setattr(E, "PREFETCH_MIN_N", threshold)
-        sim = Simulation(scene, bookkeeping={"counts"})
-        sim.equilibrate(5)
-        sim.advance_to(scene.t_of(20.0))
-        states.append((sim.positions.copy(), sim.velocities.copy(), sim.collision_counts.copy()))
-    for a, b in zip(*states):
-        np.testing.assert_array_equal(a, b)
