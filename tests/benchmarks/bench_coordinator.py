@@ -1,13 +1,13 @@
 """Coordinator benchmark (a script, not a test): parallel efficiency and per-run overhead.
 
-    python tests/benchmarks/bench_coordinator.py            # full (about 3 minutes on 2 cores)
+    python tests/benchmarks/bench_coordinator.py            # full (about 5 minutes on 2 cores)
     python tests/benchmarks/bench_coordinator.py --quick
 
 1. Efficiency: 8 equal runs (r = 0.9, tau to 100, different seeds) with ``mpiexec -n 1`` and
    ``mpiexec -n 2``; target wall(2 ranks) <= 0.55 wall(1 rank). Rank 0 coordinates *and* runs.
-   Two run lengths: N = 40000 (about 8 s a run, the headline: campaign runs are longer still)
-   and N = 10000 (about 1.6 s a run), which shows the fixed cost of a campaign (mpiexec start,
-   imports, the helper process loading the engine: about 1 s whatever the number of ranks).
+   Two run lengths: N = 80000 (about 18 s a run, the headline: campaign runs are longer still)
+   and N = 10000 (about 1.5 s a run), which shows the fixed cost of a campaign (mpiexec start,
+   imports, the helper process loading the engine: about 1.3 s whatever the number of ranks).
 2. Overhead: many tiny runs on 4 ranks (oversubscribed on a 2-core machine). Overhead per run =
    (T_loop * ranks - sum of run wall times) / runs: rank-seconds spent outside runs (messages,
    catalogue, helper-process hand-over, waiting), T_loop = the coordinator loop's duration
@@ -165,7 +165,7 @@ def main(argv=None) -> int:
         )
 
         # 1. efficiency
-        sizes = (2000,) if args.quick else (40000, 10000)
+        sizes = (2000,) if args.quick else (80000, 10000)
         tau_max = 30.0 if args.quick else 100.0
         for n in sizes:
             spec = write_spec(tmp, runs=8, n=n, tau_max=tau_max, samples=20, equilibrate=200)
