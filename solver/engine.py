@@ -19,7 +19,7 @@ Algorithm (Lubachevsky, J. Comput. Phys. 94 (1991) 255, as in the paper's ref. [
 * Cell list (cells of side >= largest diameter, doubly linked lists) with cell-crossing events. Images
   are chosen by the cell offset, not the minimum image, so boxes of one or two cells are exact too.
 * One event per particle (earliest of its predicted collision and its cell crossing), kept in an
-  indexed 4-ary min-heap with the keys inline; lazy invalidation: a collision event stores the partner's collision counter
+  indexed 8-ary min-heap with the keys inline; lazy invalidation: a collision event stores the partner's collision counter
   at prediction time and is discarded (the particle re-predicted) when the counter has moved.
 * Time origin shift: :func:`synchronise` advances all particles to a common time and subtracts it from
   every stored time, so event times stay small numbers and precision does not degrade in long runs.
@@ -126,9 +126,11 @@ def prefetch(typingctx, arr, idx):
 # indexed binary min-heap over particles; the keys (event times) are stored in heap order beside the
 # ids, so a sift touches contiguous memory instead of chasing key[heap[k]]
 # ----------------------------------------------------------------------------------------------
-#: Arity of the heap: the D children of a node are contiguous (4 keys = 32 bytes, half a cache line),
-#: so a sift costs log_D(N) cache lines instead of log_2(N). 4 was faster than 2 and 8 at N = 1e5.
-HEAP_D = 4
+#: Arity of the heap: the D children of a node are contiguous (8 keys = one 64-byte cache line), so a
+#: sift costs log_D(N) cache lines instead of log_2(N). Without prefetching 4 was faster than 2 and 8 at
+#: N = 1e5; with the grandchildren prefetched (64 keys, 8 lines) 8 is 1.025x faster than 4 at 1e5 and
+#: 1e6 and the same at 1e4 (A/B medians, 2026-12-13).
+HEAP_D = 8
 
 
 @njit(**JIT)
@@ -155,11 +157,12 @@ def heap_sift_down(hk, hid, I, k, key, i):
         c0 = HEAP_D * k + 1
         if c0 >= n:
             break
-        g0 = HEAP_D * c0 + 1  # grandchildren: 16 contiguous keys, fetched while this level is compared
+        g0 = HEAP_D * c0 + 1  # grandchildren: D^2 contiguous keys, fetched while this level is compared
         if g0 < n:
-            prefetch(hk, g0)
-            prefetch(hk, g0 + 8)
-            prefetch(hid, g0)
+            for q in range(0, HEAP_D * HEAP_D, 8):
+                prefetch(hk, g0 + q)
+            for q in range(0, HEAP_D * HEAP_D, 16):
+                prefetch(hid, g0 + q)
         c = c0
         kc = hk[c0]
         cend = min(c0 + HEAP_D, n)
