@@ -2,7 +2,9 @@
 
 Set-up (initial state), the first call of the event loop (numba compile, or loading it from the
 on-disk cache) and the timed event loop are reported apart. The event rate counts pair collisions per
-second of the event loop only (cell crossings and invalidated events are the engine's own overhead).
+second of the event loop only (cell crossings and invalidated events are the engine's own overhead);
+``cpu_s`` and ``collisions_per_cpu_s`` are the same loop in process CPU time, which other processes on
+the machine hardly change.
 """
 
 from __future__ import annotations
@@ -33,15 +35,17 @@ def run(n: int, packing_fraction: float, collisions: int, restitution: float = 1
     K0 = sim.kinetic_energy()
     p0 = sim.momentum()
     pscale = float(np.sum(sim.masses * np.linalg.norm(sim.velocities, axis=1)))
-    walls = []
+    walls, cpus = [], []
     done = 0
     cross0 = sim.crossings
     for _ in range(max(1, repeat)):
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         done_k = sim.advance_collisions(collisions)
         walls.append(time.perf_counter() - t)
+        cpus.append(time.process_time() - c)
         done += done_k
     wall = float(np.median(walls))
+    cpu = float(np.median(cpus))
     rec = dict(
         n_particles=n,
         packing_fraction=packing_fraction,
@@ -53,6 +57,8 @@ def run(n: int, packing_fraction: float, collisions: int, restitution: float = 1
         repeat=max(1, repeat),
         wall_s=wall,
         collisions_per_s=(done / max(1, repeat)) / wall if wall > 0 else math.inf,
+        cpu_s=cpu,  # CPU time of the same loop (robust to other processes on the machine)
+        collisions_per_cpu_s=(done / max(1, repeat)) / cpu if cpu > 0 else math.nan,
         crossings_per_collision=(sim.crossings - cross0) / max(done, 1),
         setup_s=setup_s,
         compile_s=compile_s,

@@ -62,6 +62,9 @@ NQ = 2
 #   CELL, NXT, PRV: cell and doubly linked cell list, HPOS: position in the heap, CC: collision counter
 CP, CPC, XK, CELL, NXT, PRV, HPOS, CC = range(8)
 NI = 8
+#: dtype of every index array (I, cell heads, heap ids, collision counters at t = 0): half the memory
+#: traffic of int64; N <= 1e9 and at most 2^31 - 1 cells keep every index in range
+INDEX = np.int32
 
 # Cell-crossing directions stored in xk
 CROSS_XP, CROSS_XM, CROSS_YP, CROSS_YM, NO_EVENT = -1, -2, -3, -4, -5
@@ -123,7 +126,7 @@ def prefetch(typingctx, arr, idx):
 
 
 # ----------------------------------------------------------------------------------------------
-# indexed binary min-heap over particles; the keys (event times) are stored in heap order beside the
+# indexed D-ary min-heap over particles; the keys (event times) are stored in heap order beside the
 # ids, so a sift touches contiguous memory instead of chasing key[heap[k]]
 # ----------------------------------------------------------------------------------------------
 #: Arity of the heap: the D children of a node are contiguous (8 keys = one 64-byte cache line), so a

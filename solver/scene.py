@@ -22,7 +22,8 @@ import numpy as np
 
 #: Highest packing fraction the initialiser reaches (triangular lattice melted by elastic collisions).
 MAX_PACKING_FRACTION = 0.85
-#: Largest N accepted (the engine needs about 300 bytes per particle: 1e9 disks are 300 GB).
+#: Largest N accepted (the engine needs about 150 bytes per particle: 1e9 disks are 150 GB; its
+#: int32 indices allow at most 2^31 - 1).
 MAX_PARTICLES = 10**9
 #: Scene fields that identify a run physically (used for run identity and file attributes).
 PHYSICAL_FIELDS = (

@@ -69,7 +69,7 @@ class Simulation:
                 f"of side {L / dmax:.3g} largest diameters: allowed a box of at least 2 diameters "
                 "(use more particles or a lower packing fraction)")
         self.nc = max(1, int(L / (dmax * self.cell_factor)))
-        if self.nc * self.nc > np.iinfo(np.int32).max:  # cell indices are int32
+        if self.nc * self.nc > np.iinfo(E.INDEX).max:  # cell indices are E.INDEX
             raise ValueError(
                 f"cell_factor = {self.cell_factor!r} with n_particles = {n} at packing_fraction = "
                 f"{scene.packing_fraction!r} gives {self.nc}^2 cells: allowed at most 2^31 - 1 cells "
@@ -98,7 +98,7 @@ class Simulation:
         self.ids = np.arange(n)  # internal row -> particle id (rows are sorted for memory locality)
         self._rescale_to_vbar0()
         self._allocate_events()
-        self.ccount0 = np.zeros(n, dtype=np.int32)  # collision counters at t = 0
+        self.ccount0 = np.zeros(n, dtype=E.INDEX)  # collision counters at t = 0
         self.streak = np.zeros(n, dtype=np.int32)
         self.stats = np.zeros(E.N_STATS, dtype=np.int64)
         self.fstats = np.zeros(E.N_FSTATS)
@@ -110,12 +110,12 @@ class Simulation:
     # ---- set-up -------------------------------------------------------------------------
     def _allocate_events(self):
         n = self.scene.n_particles
-        # int32 indices: half the memory traffic of int64 (1.2x faster at N = 1e5); N <= MAX_PARTICLES
-        self.head = np.empty(self.nc * self.nc, dtype=np.int32)  # first particle of each cell
+        # E.INDEX (int32) indices: half the memory traffic of int64 (1.2x faster at N = 1e5)
+        self.head = np.empty(self.nc * self.nc, dtype=E.INDEX)  # first particle of each cell
         self.Q = np.empty((n, E.NQ))  # collision-candidate and cell-crossing times
-        self.I = np.zeros((n, E.NI), dtype=np.int32)  # events, cell lists, heap positions, collision counters
+        self.I = np.zeros((n, E.NI), dtype=E.INDEX)  # events, cell lists, heap positions, collision counters
         self.hk = np.empty(n)  # event times in heap order: min(candidate, crossing) of particle hid[k]
-        self.hid = np.empty(n, dtype=np.int32)
+        self.hid = np.empty(n, dtype=E.INDEX)
 
     def _rescale_to_vbar0(self):
         P = self.P
@@ -425,7 +425,7 @@ class Simulation:
         return sim
 
     #: dtypes of the index arrays (checkpoints written with int64 indices are read too)
-    _DTYPES = {"I": np.int32, "head": np.int32, "hid": np.int32, "ccount0": np.int32, "streak": np.int32}
+    _DTYPES = {"I": E.INDEX, "head": E.INDEX, "hid": E.INDEX, "ccount0": E.INDEX, "streak": np.int32}
 
     def _restore(self, state):
         for k in self._ARRAYS:

@@ -797,14 +797,10 @@ def analysis_options(directory) -> dict:
     path = Path(directory) / "campaign.toml"
     if not path.exists():
         return {}
-    try:
-        import tomllib
-    except ModuleNotFoundError:  # Python < 3.11
-        import tomli as tomllib
+    from study.spec import tomllib, validate_analysis_options
+
     with open(path, "rb") as f:
         table = tomllib.load(f).get("analysis", {})
-    from study.spec import validate_analysis_options
-
     return validate_analysis_options(table, source=str(path))
 
 
@@ -830,15 +826,12 @@ def run_analyses(ds, *, threshold: float = 0.05, strong_threshold: float = 0.5,
     return out
 
 
-def _options_kwargs(options: dict) -> dict:
-    kw = {}
-    if "haff_threshold" in options:
-        kw["threshold"] = options["haff_threshold"]
-    if "strong_threshold" in options:
-        kw["strong_threshold"] = options["strong_threshold"]
-    if "decay_window" in options:
-        kw["decay_window"] = options["decay_window"]
-    return kw
+def run_campaign_analyses(ds, directory) -> dict[str, _Compute]:
+    """:func:`run_analyses` with the options of the campaign's ``[analysis]`` table."""
+    options = analysis_options(directory)
+    kw = {"threshold": options["haff_threshold"]} if "haff_threshold" in options else {}
+    kw.update({k: options[k] for k in ("strong_threshold", "decay_window") if k in options})
+    return run_analyses(ds, **kw)
 
 
 def analysis_dataset(results: dict[str, _Compute]):
@@ -883,17 +876,13 @@ def summary_rows(results: dict[str, _Compute]) -> list[tuple[dict, list[tuple[st
         if h is not None:
             rows.append(("t_E^-1(0) [s^-1]", _fmt(_case_value(h, "t_E_inv0", case), ".6g"),
                          f"{PAPER['t_E_inv0']} (paper parameters)"))
-            dep = _case_value(h, "departure_tau", case)
-            spread = _case_value(h, "departure_tau_spread", case)
-            ours = _fmt(dep) + (f" +- {_fmt(spread, '.2g')}" if _fmt(spread) != "-" else "")
-            rows.append((f"Haff departure tau ({100 * h.threshold:g} %)", ours,
-                         PAPER["haff_departure_tau"]))
-            hs = results.get("haff_strong")
-            if hs is not None:
-                dep = _case_value(hs, "departure_tau", case)
-                spread = _case_value(hs, "departure_tau_spread", case)
+            for hh in (h, results.get("haff_strong")):
+                if hh is None:
+                    continue
+                dep = _case_value(hh, "departure_tau", case)
+                spread = _case_value(hh, "departure_tau_spread", case)
                 ours = _fmt(dep) + (f" +- {_fmt(spread, '.2g')}" if _fmt(spread) != "-" else "")
-                rows.append((f"Haff departure tau ({100 * hs.threshold:g} %)", ours,
+                rows.append((f"Haff departure tau ({100 * hh.threshold:g} %)", ours,
                              PAPER["haff_departure_tau"]))
         d = results.get("decay")
         if d is not None:
@@ -958,9 +947,8 @@ def analyze_campaign(directory) -> tuple[Path, str]:
     from study.ensemble import open_ensemble
 
     directory = Path(directory)
-    options = analysis_options(directory)
     ds = open_ensemble(directory)
-    results = run_analyses(ds, **_options_kwargs(options))
+    results = run_campaign_analyses(ds, directory)
     out = write_analysis(results, directory / ANALYSIS_FILE)
     table = format_table(summary_rows(results), counts=realization_counts(ds))
     return out, table

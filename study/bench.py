@@ -606,6 +606,7 @@ def bench_error(cfg: dict, log: Log) -> dict:
         _warm_kernels(HAFF_R, tc, frozenset({"counts"}))
     from solver import Scene
     from solver.probes import make_probes
+    from solver.scene import haff_energy
 
     make_probes(["clusters"], Scene(200))[0].cluster_sizes(
         np.random.default_rng(0).random((200, 2))
@@ -618,7 +619,7 @@ def bench_error(cfg: dict, log: Log) -> dict:
     ref_seeds = [10_001 + i for i in range(h["ref_seeds"])]
     ref = fam.run(("ref",), h["ref_n"], TC_PAPER, BASE_EQUILIBRATE, ref_seeds)
     ref_E = np.mean([x.energy for x in ref], axis=0)
-    haff_theory = (1.0 + taus) ** -2
+    haff_theory = haff_energy(taus)  # Eq. (3)
 
     def haff_err(runs, target):
         return float(
@@ -947,39 +948,11 @@ def _sampled_rate(
     return done / wall, done / cpu if cpu > 0 else math.nan
 
 
-class _ClockLog:
-    """Stand-in for the ``time`` module inside :mod:`solver.bench` while it runs: its
-    ``perf_counter`` is the real one, and each call also notes this process's CPU time, so the
-    engine's own benchmark yields the CPU time of its timed loop too (robust to machine load)."""
-
-    def __init__(self):
-        self.calls: list[tuple[float, float]] = []
-
-    def perf_counter(self) -> float:
-        wall = time.perf_counter()
-        self.calls.append((wall, time.process_time()))
-        return wall
-
-    def __getattr__(self, name):
-        return getattr(time, name)
-
-
 def _solver_bench_rates(solver_bench, n: int, collisions: int, seed: int) -> tuple[float, float]:
-    """:func:`solver.bench.run` (elastic, nu = 0.25): its collisions per wall second, and per CPU
-    second of the same timed loop (the consecutive clock reads whose difference is its wall time;
-    NaN if they cannot be found)."""
-    clock = _ClockLog()
-    real = solver_bench.time
-    solver_bench.time = clock
-    try:
-        rec = solver_bench.run(n, PACKING_FRACTION, collisions, 1.0, 0.0, seed=seed)
-    finally:
-        solver_bench.time = real
-    cpu_rate = math.nan
-    for (w0, c0), (w1, c1) in zip(clock.calls, clock.calls[1:]):
-        if abs((w1 - w0) - rec["wall_s"]) <= 1e-9 * max(1.0, rec["wall_s"]) and c1 > c0:
-            cpu_rate = rec["collisions"] / (c1 - c0)
-    return rec["collisions_per_s"], cpu_rate
+    """:func:`solver.bench.run` (elastic, nu = 0.25): its collisions per wall second and per CPU
+    second of the timed loop."""
+    rec = solver_bench.run(n, PACKING_FRACTION, collisions, 1.0, 0.0, seed=seed)
+    return rec["collisions_per_s"], rec["collisions_per_cpu_s"]
 
 
 def bench_probes(cfg: dict, log: Log) -> dict:

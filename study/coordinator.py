@@ -434,7 +434,7 @@ class _Coordinator:
         counts_done, failed = self.n_done, self.n_failed
         in_flight = sum(i["fraction"] * i["cost"] for i in self.running.values())
         self.display.update(
-            force=force,
+            force=True,  # throttled above, before the state is summed up
             done=self.done_before + counts_done,
             failed=failed,
             running=len(self.running),

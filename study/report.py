@@ -28,9 +28,7 @@ from study.analysis import (
     _case_label,
     format_table,
     realization_counts,
-    _options_kwargs,
-    analysis_options,
-    run_analyses,
+    run_campaign_analyses,
     summary_rows,
     write_analysis,
 )
@@ -92,7 +90,7 @@ def report_campaign(directory) -> Path:
     out = directory / REPORT_DIR
     out.mkdir(parents=True, exist_ok=True)
     ds = open_ensemble(directory)
-    results = run_analyses(ds, **_options_kwargs(analysis_options(directory)))
+    results = run_campaign_analyses(ds, directory)
     write_analysis(results, directory / ANALYSIS_FILE)
     counts = realization_counts(ds)
     table = format_table(summary_rows(results), markdown=True, counts=counts)

@@ -31,7 +31,7 @@ class Invariants:
 
     sim: object
     energy_tol: float = 1e-10
-    elastic: bool | None = None
+    elastic: bool = field(init=False)
     K_start: float = field(init=False)
     p_start: np.ndarray = field(init=False)
     p_scale: float = field(init=False)
@@ -40,13 +40,11 @@ class Invariants:
     d_min: float = field(init=False)
     checks: int = field(init=False, default=0)
     max_energy_error: float = field(init=False, default=0.0)
-    max_momentum_error: float = field(init=False, default=0.0)
     min_gap: float = field(init=False, default=math.inf)
 
     def __post_init__(self):
         sim = self.sim
-        if self.elastic is None:
-            self.elastic = sim.scene.restitution == 1.0
+        self.elastic = sim.scene.restitution == 1.0
         self.K_start = self.K_prev = sim.kinetic_energy()
         self.p_start = sim.momentum()
         self.p_scale = float(np.sum(sim.masses * np.linalg.norm(sim.velocities, axis=1)))
@@ -63,7 +61,6 @@ class Invariants:
         L = sim.scene.box_length
         assert np.all((pos >= 0.0) & (pos <= L)), "positions outside the box" + at
         dp = float(np.linalg.norm(sim.momentum() - self.p_start)) / self.p_scale
-        self.max_momentum_error = max(self.max_momentum_error, dp)
         assert dp <= MOMENTUM_TOL, f"momentum changed by {dp:.3g} of sum(m|v|)" + at
         K = sim.kinetic_energy()
         if self.elastic:
