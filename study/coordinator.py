@@ -993,8 +993,30 @@ class _LocalCoordinator(_Coordinator):
     def handle_messages(self) -> bool:
         return False
 
+    # -- stopping: the MPI path's, with the helpers in place of the worker ranks --
+    def check_stop(self) -> None:
+        """On SIGTERM (to this process, or to a helper that came back with a checkpointed run): hand
+        out nothing more and have every run in flight checkpoint at its next sample. Idempotent."""
+        if not self.stopping and _stop_requested():
+            self.begin_stop()
+
+    def begin_stop(self) -> None:
+        if self.stopping:
+            return
+        self.stopping = True
+        self.queue.clear()
+        for ex in self.executors:
+            if ex.busy:
+                ex.interrupt()  # SIGTERM to its helper (a helper signalled already ignores a second)
+        if self.display is not None:
+            lead = "\n" if self.display.enabled else ""
+            self.display.stream.write(
+                f"{lead}study: stopping (SIGTERM): checkpointing {len(self.running)} run(s) in flight\n"
+            )
+
     def loop(self) -> None:
         while True:
+            self.check_stop()
             news = False
             for rank, ex in enumerate(self.executors):
                 if not ex.busy and self.queue:
@@ -1140,6 +1162,10 @@ def run_local(
     flight continue from their last checkpoint when the campaign is run again; their unfinished files
     exist only under temporary names, which are never taken for done (and are removed on resume).
 
+    SIGTERM (a batch system's time limit) stops it as it stops an MPI campaign: nothing more is
+    handed out, every run in flight is checkpointed at its next sample (the helpers are signalled)
+    and comes back pending, the catalogue is written, and ``exit_code`` is :data:`EXIT_RESUBMIT`.
+
     Parameters
     ----------
     spec : CampaignSpec or path
@@ -1161,7 +1187,8 @@ def run_local(
     Returns
     -------
     CampaignResult
-        ``exit_code`` 0 when every run is done, 1 if any failed; ``directory`` and ``workers`` set.
+        ``exit_code`` 0 when every run is done, 1 if any failed, :data:`EXIT_RESUBMIT` (75) when
+        SIGTERM stopped it; ``directory`` and ``workers`` set.
 
     Raises
     ------
@@ -1189,6 +1216,8 @@ def run_local(
         for ex in executors:
             ex.start()
         with ExitStack() as stack:
+            # SIGTERM (a batch system's time limit) checkpoints the runs in flight, as under MPI
+            stack.enter_context(stop_on_sigterm())
             spec, catalogue, todo = _open_campaign(
                 stack, spec, directory, comm, host, retry_failed, stream, wall_time
             )
