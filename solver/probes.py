@@ -209,9 +209,21 @@ class PairCorrelationProbe(Probe):
                 {
                     "units": "1",
                     "long_name": "pair separation r/d (bin centre)",
+                    "bounds": "separation_bounds",
                     "bin_width": self.options["dr"],
                     "bin_edges_first_last": [self._edges[0], self._edges[-1]],
                 },
+            )
+        }
+
+    def extra(self):
+        """The bin edges as CF bounds (lower, upper) of ``separation``."""
+        bounds = np.stack([self._edges[:-1], self._edges[1:]], axis=1)
+        return {
+            "separation_bounds": (
+                ("separation", "nv"),
+                bounds,
+                {"long_name": "pair separation bin edges r/d"},
             )
         }
 

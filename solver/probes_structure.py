@@ -190,6 +190,7 @@ class ClusterProbe(Probe):
                 {
                     "units": "1",
                     "long_name": "cluster size M (geometric centre of a log bin of integer sizes)",
+                    "bounds": "cluster_size_bounds",
                     "bins_per_decade": SIZE_BINS_PER_DECADE,
                 },
             )
@@ -222,7 +223,6 @@ class ClusterProbe(Probe):
                 {
                     **one,
                     "long_name": "number of clusters of size M, n(M), averaged over the sizes of the bin",
-                    "bounds": "cluster_size_bounds",
                 },
             ),
         }

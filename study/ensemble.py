@@ -45,6 +45,22 @@ OPTIONAL_PARAMETERS = ("tc", "diameter", "mass", "vbar0", "t_E0", "equilibrate")
 PER_RUN_DIMS = ("particle", "snapshot")
 ENSEMBLE_FILE = layout.ENSEMBLE_FILE
 
+#: CF attributes of the realization coordinates (run parameters; the case coordinates of
+#: analysis.nc use them too). Units are UDUNITS strings; "1": dimensionless.
+PARAMETER_ATTRS: dict[str, dict[str, str]] = {
+    "restitution": {"units": "1", "long_name": "coefficient of normal restitution r, Eq. (2)"},
+    "n_particles": {"units": "1", "long_name": "number of disks N"},
+    "packing_fraction": {"units": "1", "long_name": "area (packing) fraction nu"},
+    "seed": {"units": "1", "long_name": "seed of the initial state"},
+    "run_id": {"long_name": "run id: sha256 of the run identity (the run file's name)"},
+    "tc": {"units": "s", "long_name": "contact duration tc of the TC model (0: off)"},
+    "diameter": {"units": "m", "long_name": "disk diameter d (the mean diameter of a polydisperse scene)"},
+    "mass": {"units": "kg", "long_name": "disk mass m"},
+    "vbar0": {"units": "m s-1", "long_name": "initial velocity scale sqrt(K/(N m))"},
+    "t_E0": {"units": "s", "long_name": "initial Enskog collision time t_E(0)"},
+    "equilibrate": {"units": "1", "long_name": "elastic collisions per particle before t = 0"},
+}
+
 
 def _run_files(directory: Path) -> list[Path]:
     if not layout.runs_dir(directory).is_dir():
@@ -249,9 +265,10 @@ def open_ensemble(directory, *, indexed: bool = True) -> xarray.Dataset:  # noqa
     coords = {}
     for name in names:
         vals = [p.get(name, np.nan) for p, _ in loaded]
-        coords[name] = ("realization", np.asarray(vals))
+        coords[name] = ("realization", np.asarray(vals), dict(PARAMETER_ATTRS.get(name, {})))
+    bounds = _shared_bounds(loaded)
     ens = xr.concat(
-        [ds for _, ds in loaded],
+        [ds.drop_vars(list(bounds)) for _, ds in loaded],
         dim="realization",
         data_vars="all",
         coords="different",
@@ -260,6 +277,9 @@ def open_ensemble(directory, *, indexed: bool = True) -> xarray.Dataset:  # noqa
         combine_attrs="drop_conflicts",
     )
     ens = ens.assign_coords(coords)
+    ens = ens.assign(bounds)
+    from study.io import history_line
+
     ens.attrs.update(
         {
             "Conventions": layout.CONVENTIONS,
@@ -268,7 +288,10 @@ def open_ensemble(directory, *, indexed: bool = True) -> xarray.Dataset:  # noqa
             "n_realizations": len(loaded),
             "skipped_incomplete_files": ", ".join(skipped),
             "skipped_other_version_files": ", ".join(other_version),
-            "history": f"study.ensemble.open_ensemble({str(directory)!r})",
+            "history": history_line(
+                f"study.ensemble.open_ensemble: {len(loaded)} run files of {layout.RUNS_DIR}/ "
+                "(the history of each run is in its file)"
+            ),
         }
     )
     for k in ("run_id", "seed", "complete", *[k for k in names if k in ens.attrs]):
@@ -276,12 +299,67 @@ def open_ensemble(directory, *, indexed: bool = True) -> xarray.Dataset:  # noqa
     return index_realizations(ens) if indexed else ens
 
 
+def _shared_bounds(loaded: list[tuple[dict, object]]) -> dict:
+    """The CF bounds variables of the runs' coordinates (``count_bounds``, ...), once: they belong to
+    coordinates that every run shares (:func:`_check_consistent`), so they carry no ``realization``.
+    Runs whose bounds differ are refused, naming them."""
+    first = loaded[0][1]
+    names = {
+        str(v.attrs["bounds"]) for v in first.coords.values() if v.attrs.get("bounds") in first.variables
+    }
+    out = {}
+    for name in sorted(names):
+        ref = first[name]
+        for params, ds in loaded[1:]:
+            if name not in ds or not np.array_equal(np.asarray(ds[name].values), np.asarray(ref.values)):
+                raise ValueError(
+                    f"runs disagree on the bin bounds {name!r} (run {loaded[0][0]['run_id']} and run "
+                    f"{params['run_id']}); they cannot be merged into one ensemble"
+                )
+        out[name] = ref.variable.copy()
+    return out
+
+
+def ensemble_encoding(ens) -> dict:
+    """netCDF encoding of an ensemble: compression; the run ids as CF character arrays (readers
+    without netCDF-4 strings, CF checkers); no ``_FillValue`` on bounds variables (CF Sec. 7.1)."""
+    from study.io import bounds_names
+
+    encoding = {k: {"zlib": True, "complevel": 4} for k, v in ens.data_vars.items() if v.dtype.kind in "fiu"}
+    for name in bounds_names(ens.variables):
+        if name in ens.variables:
+            encoding.setdefault(name, {})["_FillValue"] = None
+    if "run_id" in ens.variables:
+        encoding["run_id"] = {"dtype": "S1"}
+    return encoding
+
+
 def merge_campaign(directory) -> Path:
-    """Write :func:`open_ensemble` of ``directory`` to ``directory/ensemble.nc``; return its path."""
+    """Write :func:`open_ensemble` of ``directory`` to ``directory/ensemble.nc``; return its path.
+
+    The file's ``history`` keeps the lines of the ``ensemble.nc`` it replaces and adds this merge."""
+    from study.io import append_history
+
     directory = Path(directory)
     ens = open_ensemble(directory, indexed=False)  # netCDF stores no MultiIndex: plain coordinates
     out = directory / layout.ENSEMBLE_FILE
-    encoding = {k: {"zlib": True, "complevel": 4} for k, v in ens.data_vars.items() if v.dtype.kind in "fiu"}
+    ens.attrs["history"] = append_history(
+        _previous_history(out), f"study merge: {ens.attrs['n_realizations']} run files into {out.name}"
+    )
+    encoding = ensemble_encoding(ens)
     with atomic_path(out) as tmp:
         ens.to_netcdf(tmp, engine="netcdf4", encoding=encoding)
     return out
+
+
+def _previous_history(path: Path) -> str:
+    """The ``history`` of an existing netCDF file ('' if there is none or it cannot be read)."""
+    if not path.exists():
+        return ""
+    import netCDF4
+
+    try:
+        with netCDF4.Dataset(path) as ds:
+            return str(getattr(ds, "history", ""))
+    except (OSError, RuntimeError):
+        return ""

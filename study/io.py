@@ -2,10 +2,15 @@
 
 Layout (docs/data-format.md): dimension ``tau`` with coordinate variable
 ``tau``; ``t``, ``collisions`` and ``collision_rate`` always; probe variables (``energy``, ``g`` on
-``separation``, ...) as the probes declare them. Global attributes: every Scene field under its
-own name (``diameters`` / ``masses`` only when the scene has them), ``run_id``, ``t_E0``, the
-campaign settings, and provenance (package version, git commit, library versions, host, rank,
-wall time, collisions per second). Conventions: CF-1.8.
+``separation``, ...) as the probes declare them; a polydisperse scene's per-particle ``diameters`` /
+``masses`` as variables on ``particle`` (:data:`PARTICLE_ARRAYS`; files of earlier versions have them
+as global attributes, which :func:`particle_array` also reads). Global attributes: every scalar Scene
+field under its own name, ``run_id``, ``t_E0``, the campaign settings, and provenance (package
+version, git commit, library versions, host, rank, wall time, collisions per second).
+
+Conventions: CF-1.8 (:func:`cf_variables`): valid UDUNITS units, a bounds variable (CF Sec. 7.1) has
+neither ``units`` nor ``_FillValue`` (it shares its coordinate's), ``history`` is one line per program
+that wrote the file (:func:`append_history`).
 
 A file is written atomically (:func:`solver.atomic.atomic_path`: a temporary name unique per host
 and process, fsync, rename to ``<id>.nc``), so a file with the final name is always complete
@@ -136,8 +141,92 @@ def provenance() -> dict[str, str]:
         "h5py_version": _version("h5py"),
         "mpi4py_version": _version("mpi4py"),
         "mpi_library_version": _mpi_library_version(),
+        **_library_versions(),
         "platform": platform.platform(),
     }
+
+
+def _library_versions() -> dict[str, str]:
+    """The C libraries under the netCDF4 module (they write every file): netCDF-C and its HDF5."""
+    try:
+        import netCDF4
+
+        return {
+            "netcdf_library_version": str(netCDF4.__netcdf4libversion__),
+            "hdf5_library_version": str(netCDF4.__hdf5libversion__),
+        }
+    except Exception:  # noqa: BLE001 - provenance must never stop a run
+        return {"netcdf_library_version": "unknown", "hdf5_library_version": "unknown"}
+
+
+#: Per-particle arrays of a polydisperse scene: stored as variables on ``particle`` (N), not as
+#: global attributes (CF: data belong in variables). name -> variable attributes.
+PARTICLE_ARRAYS: dict[str, dict[str, str]] = {
+    "diameters": {"units": "m", "long_name": "diameter of each disk (polydisperse scene)"},
+    "masses": {"units": "kg", "long_name": "mass of each disk (polydisperse scene)"},
+}
+
+
+def particle_array(run: Any, name: str) -> np.ndarray | None:
+    """The per-particle array ``name`` (``diameters`` or ``masses``) of a run file opened with xarray
+    or netCDF4, or None for a monodisperse scene: the variable of this version's files, or the global
+    attribute of files written before it."""
+    if name not in PARTICLE_ARRAYS:
+        raise ValueError(f"{name!r} is not a per-particle array; known: {', '.join(PARTICLE_ARRAYS)}")
+    variables = getattr(run, "variables", {})
+    if name in variables:
+        v = variables[name]
+        return np.asarray(v.values if hasattr(v, "values") else v[...], dtype=np.float64)
+    attrs = getattr(run, "attrs", None)
+    if attrs is None and hasattr(run, "ncattrs"):
+        attrs = {k: run.getncattr(k) for k in run.ncattrs()}
+    if attrs and name in attrs:
+        return np.asarray(attrs[name], dtype=np.float64)
+    return None
+
+
+def history_line(text: str) -> str:
+    """One ``history`` line: ``<UTC time>: <text>`` (CF Sec. 2.6.2)."""
+    now = _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ")
+    return f"{now}: {text}"
+
+
+def append_history(previous: str | None, text: str) -> str:
+    """``history`` with the line for ``text`` appended to the earlier lines ``previous`` (CF Sec.
+    2.6.2: each program that modifies a file adds a line; earlier lines are kept)."""
+    lines = [ln for ln in str(previous or "").splitlines() if ln.strip()]
+    return "\n".join([*lines, history_line(text)])
+
+
+def bounds_names(*groups: Mapping[str, Any]) -> set[str]:
+    """Names of the bounds variables (CF Sec. 7.1) named by the ``bounds`` attribute of any variable
+    in ``groups`` (mappings name -> (..., attrs) as :func:`write_run` takes, or xarray variables)."""
+    out = set()
+    for group in groups:
+        for item in group.values():
+            attrs = getattr(item, "attrs", None)
+            if attrs is None:
+                attrs = item[-1]
+            if attrs.get("bounds"):
+                out.add(str(attrs["bounds"]))
+    return out
+
+
+def cf_variables(coords: Mapping, variables: Mapping, attrs: Mapping) -> tuple[dict, dict, dict]:
+    """The run file's layout under CF-1.8: ``(coords, variables, attrs)`` with the per-particle arrays
+    (:data:`PARTICLE_ARRAYS`) moved from ``attrs`` to variables on ``particle``, and the bounds
+    variables without ``units`` (CF Sec. 7.1: a boundary variable takes its coordinate's)."""
+    variables = dict(variables)
+    attrs = dict(attrs)
+    for name, var_attrs in PARTICLE_ARRAYS.items():
+        value = attrs.pop(name, None)
+        if value is not None:
+            variables[name] = (("particle",), np.asarray(value, dtype=np.float64), dict(var_attrs))
+    for name in bounds_names(coords, variables):
+        if name in variables:
+            dims, arr, a = variables[name]
+            variables[name] = (dims, arr, {k: v for k, v in a.items() if k != "units"})
+    return dict(coords), variables, attrs
 
 
 def _attr_value(v: Any) -> Any:
@@ -181,6 +270,7 @@ def write_run(
         Global attributes; ``None`` values are left out (netCDF has no null attribute).
     """
     path = Path(path)
+    coords, variables, attrs = cf_variables(coords, variables, attrs)
     sizes: dict[str, int] = {name: len(np.asarray(a)) for name, (a, _) in coords.items()}
     for name, (dims, arr, _) in variables.items():
         arr = np.asarray(arr)
@@ -206,6 +296,7 @@ def _write_dataset(tmp: Path, sizes: dict, coords: Mapping, variables: Mapping, 
             v = ds.createVariable(name, arr.dtype, (name,))
             v[:] = arr
             v.setncatts({k: _attr_value(x) for k, x in a.items() if x is not None})
+        bounds = bounds_names(coords, variables)
         for name, (dims, arr, a) in variables.items():
             arr = np.asarray(arr)
             if arr.dtype == bool:
@@ -215,20 +306,20 @@ def _write_dataset(tmp: Path, sizes: dict, coords: Mapping, variables: Mapping, 
                 name,
                 arr.dtype,
                 dims,
-                fill_value=_fill_for(arr.dtype),
+                # a bounds variable has no missing values and no _FillValue (CF Sec. 7.1)
+                fill_value=False if name in bounds else _fill_for(arr.dtype),
                 compression="zlib" if big else None,
                 shuffle=big,
             )
             v.set_auto_mask(False)
             v[...] = arr
             v.setncatts({k: _attr_value(x) for k, x in a.items() if x is not None})
-        now = _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ")
         glob = {
             "Conventions": CONVENTIONS,
             "title": "coolgas run: freely cooling granular gas, event-driven simulation",
             "source": f"coolgas {provenance()['coolgas_version']} (event-driven hard disks)",
             "references": "S. Luding, C. R. Physique 3 (2002) 153-161",
-            "history": f"{now}: written by coolgas `study run` on {socket.gethostname()}",
+            "history": history_line(f"written by coolgas `study run` on {socket.gethostname()}"),
         }
         glob.update(provenance())
         glob.update({k: v for k, v in attrs.items() if v is not None})
@@ -297,8 +388,9 @@ def read_run(path: str | Path) -> dict:
 
 
 def scene_attrs(scene: Any) -> dict[str, Any]:
-    """Every Scene field as a global attribute; ``diameters`` / ``masses`` only when given, and
-    the flag ``polydisperse`` (1 if either is given) so readers need not test for them."""
+    """Every Scene field as a global attribute; ``diameters`` / ``masses`` only when given (
+    :func:`write_run` stores them as variables on ``particle``), and the flag ``polydisperse`` (1 if
+    either is given) so readers need not test for them."""
     d = scene.to_dict()
     out = {k: v for k, v in d.items() if v is not None}
     for k in ("diameters", "masses"):

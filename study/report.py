@@ -30,6 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from solver.atomic import atomic_write_text
+from study import io as study_io
 from study import layout, plots, plots_structure
 from study.analysis import (
     ANALYSIS_FILE,
@@ -78,8 +79,8 @@ def _box_geometry(run) -> tuple[float, float]:
         )
     )
     d = float(run.attrs["diameter"])
-    if "diameters" in run.attrs:  # polydisperse: true box side from the per-particle diameters
-        dd = np.asarray(run.attrs["diameters"], dtype=float)
+    dd = study_io.particle_array(run, "diameters")
+    if dd is not None:  # polydisperse: true box side from the per-particle diameters
         L = float(np.sqrt(np.sum(np.pi * dd**2 / 4.0) / float(run.attrs["packing_fraction"])))
         d = float(dd.mean())
     return L, d
@@ -580,7 +581,7 @@ def report_campaign(directory) -> Path:
     out.mkdir(parents=True, exist_ok=True)
     ds = open_ensemble(directory)
     results = run_campaign_analyses(ds, directory)
-    write_analysis(results, directory / ANALYSIS_FILE)
+    write_analysis(results, directory / ANALYSIS_FILE, ensemble=ds)
     counts = realization_counts(ds)
     table = format_table(summary_rows(results), markdown=True, counts=counts)
 

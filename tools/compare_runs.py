@@ -1,12 +1,21 @@
 """Compare two campaign directories run file by run file, bit for bit.
 
-    python tools/compare_runs.py DIR_A DIR_B [--ignore-attr NAME ...]
+    python tools/compare_runs.py DIR_A DIR_B [--ignore-attr NAME ...] [--data-only]
 
 Every run file of ``DIR_A/runs`` must exist in ``DIR_B/runs`` (same run id) and the reverse. For each
 pair, every variable (dimensions, dtype, values bit for bit, including NaN patterns and fill values) and
 every variable and global attribute must agree, except the attributes that record when, where and how
 fast a run ran (wall-clock times, host, rank, rates, provenance of the code). Exit 0 when everything
 agrees, 1 with a list of differences otherwise.
+
+Data that moved between a global attribute and a variable (the per-particle ``diameters`` / ``masses``
+of a polydisperse scene: global attributes in files of earlier versions, variables on ``particle``
+now) count as the same data when the values agree bit for bit.
+
+``--data-only`` compares the data and leaves out the metadata of the variables: their attributes, and
+a CF bounds variable that one file has and the other lacks (the bin edges of a coordinate both files
+have, named by its ``bounds`` attribute). Values, dimensions, dtypes and global attributes stay
+strict. Use it to check a change of the files' metadata (CF conventions) that must not touch data.
 
 This is how a change that is not meant to change physics is checked: run ``jobs/demo.toml`` before and
 after, and compare (docs/architecture.md, "Checking a change").
@@ -46,8 +55,12 @@ VOLATILE = {
     "xarray_version",
     "llvmlite_version",
     "mpi_library_version",
+    "netcdf_library_version",
+    "hdf5_library_version",
     "platform",
 }
+#: Data stored as a global attribute by earlier versions and as a variable now (study.io.PARTICLE_ARRAYS).
+MOVED_TO_VARIABLES = ("diameters", "masses")
 
 
 def _same(a, b) -> bool:
@@ -59,20 +72,43 @@ def _same(a, b) -> bool:
     return bool(np.array_equal(a, b))
 
 
-def compare_files(pa: Path, pb: Path, ignore: set[str]) -> list[str]:
+def _bounds_of_shared_coordinates(da, db) -> set[str]:
+    """Bounds variables named by a coordinate that both files have (CF ``bounds`` attribute)."""
+    out = set()
+    for ds, other in ((da, db), (db, da)):
+        for name, v in ds.variables.items():
+            bounds = getattr(v, "bounds", None)
+            if bounds and name in other.variables:
+                out.add(str(bounds))
+    return out
+
+
+def compare_files(pa: Path, pb: Path, ignore: set[str], data_only: bool = False) -> list[str]:
     diffs: list[str] = []
     with netCDF4.Dataset(pa) as da, netCDF4.Dataset(pb) as db:
         for ds in (da, db):
             ds.set_auto_mask(False)
         ga = {k: da.getncattr(k) for k in da.ncattrs() if k not in ignore}
         gb = {k: db.getncattr(k) for k in db.ncattrs() if k not in ignore}
-        for k in sorted(set(ga) | set(gb)):
+        va, vb = set(da.variables), set(db.variables)
+        moved = set()  # a global attribute on one side, a variable with the same values on the other
+        for k in MOVED_TO_VARIABLES:
+            for g, other, side in ((ga, db, vb), (gb, da, va)):
+                if k in g and k not in (gb if g is ga else ga) and k in side:
+                    if _same(np.asarray(g[k], dtype=np.float64), other.variables[k][...]):
+                        moved.add(k)
+                    else:
+                        diffs.append(
+                            f"{k!r}: a global attribute on one side, a variable on the other, values differ"
+                        )
+                        moved.add(k)
+        for k in sorted((set(ga) | set(gb)) - moved):
             if k not in ga or k not in gb:
                 diffs.append(f"global attribute {k!r} only in {'A' if k in ga else 'B'}")
             elif not _same(ga[k], gb[k]):
                 diffs.append(f"global attribute {k!r}: {ga[k]!r} != {gb[k]!r}")
-        va, vb = set(da.variables), set(db.variables)
-        for k in sorted(va ^ vb):
+        skip = _bounds_of_shared_coordinates(da, db) if data_only else set()
+        for k in sorted((va ^ vb) - moved - skip):
             diffs.append(f"variable {k!r} only in {'A' if k in va else 'B'}")
         for k in sorted(va & vb):
             x, y = da.variables[k], db.variables[k]
@@ -81,6 +117,8 @@ def compare_files(pa: Path, pb: Path, ignore: set[str]) -> list[str]:
                 continue
             if not _same(x[...], y[...]):
                 diffs.append(f"variable {k!r}: values differ")
+            if data_only:
+                continue
             xa = {a: x.getncattr(a) for a in x.ncattrs()}
             ya = {a: y.getncattr(a) for a in y.ncattrs()}
             for a in sorted(set(xa) | set(ya)):
@@ -89,13 +127,13 @@ def compare_files(pa: Path, pb: Path, ignore: set[str]) -> list[str]:
     return diffs
 
 
-def compare_dirs(a: Path, b: Path, ignore: set[str]) -> tuple[int, list[str]]:
+def compare_dirs(a: Path, b: Path, ignore: set[str], data_only: bool = False) -> tuple[int, list[str]]:
     fa = {p.name: p for p in (a / "runs").glob("*.nc")}
     fb = {p.name: p for p in (b / "runs").glob("*.nc")}
     out = [f"{n}: only in {a}" for n in sorted(set(fa) - set(fb))]
     out += [f"{n}: only in {b}" for n in sorted(set(fb) - set(fa))]
     for n in sorted(set(fa) & set(fb)):
-        out += [f"{n}: {d}" for d in compare_files(fa[n], fb[n], ignore)]
+        out += [f"{n}: {d}" for d in compare_files(fa[n], fb[n], ignore, data_only)]
     return len(set(fa) & set(fb)), out
 
 
@@ -104,11 +142,17 @@ def main(argv=None) -> int:
     p.add_argument("a", type=Path)
     p.add_argument("b", type=Path)
     p.add_argument("--ignore-attr", action="append", default=[], help="also ignore this attribute")
+    p.add_argument(
+        "--data-only",
+        action="store_true",
+        help="leave out variable attributes and CF bounds variables present on one side only",
+    )
     args = p.parse_args(argv)
-    n, diffs = compare_dirs(args.a, args.b, VOLATILE | set(args.ignore_attr))
+    n, diffs = compare_dirs(args.a, args.b, VOLATILE | set(args.ignore_attr), args.data_only)
     for d in diffs:
         print(d)
-    print(f"compared {n} run files: {'identical' if not diffs else f'{len(diffs)} differences'}")
+    what = "data " if args.data_only else ""
+    print(f"compared {n} run files: {what}{'identical' if not diffs else f'{len(diffs)} differences'}")
     return 0 if n and not diffs else 1
 
 

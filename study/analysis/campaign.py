@@ -84,7 +84,55 @@ ANALYSES: dict[str, Callable[[AnalysisOptions], Analysis]] = {
 }
 
 
-#: Analyses whose variables keep their attributes (units, long_name) in analysis.nc.
+#: CF attributes of analysis.nc, in one place (the analyses' modules set what they know; this table
+#: completes it, so that every variable has ``units`` and ``long_name``; see :func:`cf_attributes`).
+#: Variables of these analyses whose unit is "1" (dimensionless) but that their module leaves without
+#: ``units``: energies are in K(0), rates in t_E(0)^-1, times are reduced times tau, lengths in d.
+DIMENSIONLESS: dict[str, tuple[str, ...]] = {
+    "haff": (
+        "energy_mean",
+        "energy_sem",
+        "energy_haff",
+        "energy_deviation",
+        "n_realizations",
+        "departure_tau",
+        "departure_tau_spread",
+        "rate_mean",
+        "rate_sem",
+        "rate_haff",
+        "rate_sqrt_energy",
+        "rate_departure_tau",
+    ),
+    "decay": (
+        "exponent",
+        "exponent_err",
+        "fit_err",
+        "intercept",
+        "tau_window_min",
+        "tau_window_max",
+        "n_points",
+        "n_seeds",
+        "exponent_realizations",
+    ),
+    "clusters": tuple(
+        f"{q}{s}"
+        for q in ("mean_size", "max_size")
+        for s in ("", "_std", "_sem", "_initial", "_peak", "_peak_tau")
+    ),
+    "rdf": ("g_mean", "g_sem", "peaks", "late_peaks", "late_tau"),
+}
+DIMENSIONLESS["haff_strong"] = DIMENSIONLESS["haff"]
+#: Attributes that replace the module's (a unit string that is not UDUNITS, a vaguer long name).
+OVERRIDES: dict[str, dict[str, str]] = {
+    "rdf_peaks": {"units": "1", "long_name": "positions of the first peaks of g, in units of the diameter d"},
+    "rdf_late_peaks": {"long_name": "positions of the first peaks of g at the last tau with data, in d"},
+}
+#: The analyses' own coordinates that their modules leave without attributes.
+COORD_ATTRS: dict[str, dict[str, str]] = {
+    "seed_index": {"units": "1", "long_name": "index of a realization (seed) within its case"},
+    "g_tau": {"units": "1", "long_name": "reduced time tau of the g(r/d) curves"},
+    "peak": {"units": "1", "long_name": "peak of g: 1 (first), 2, 3"},
+}
 
 
 def analysis_options(directory) -> dict:
@@ -130,26 +178,28 @@ def run_campaign_analyses(ds, directory) -> dict[str, Analysis]:
     return run_analyses(ds, AnalysisOptions.from_table(analysis_options(directory)))
 
 
-def analysis_dataset(results: dict[str, Analysis]):
-    """One Dataset of all results, variables prefixed by the analysis name (``haff_energy_mean``)."""
+def analysis_dataset(results: dict[str, Analysis], ensemble=None):
+    """One Dataset of all results, variables prefixed by the analysis name (``haff_energy_mean``).
+
+    Every variable keeps the attributes its analysis gives it, completed by :func:`cf_attributes`
+    (with the ensemble the results come from, if given: its coordinates' attributes and bounds)."""
     import xarray as xr
 
     parts = []
     for name, obj in results.items():
         r = obj.results
         parts.append(r.rename({v: f"{name}_{v}" for v in r.data_vars}))
-    # variable attributes (units, long_name) are kept where the analyses agree; the global ones are
-    # replaced by the file's own
+    # the global attributes are replaced by the file's own; the variables' are set below
     ds = xr.merge(parts, compat="override", join="outer", combine_attrs="drop_conflicts")
     ds.attrs = {}
-    for name, obj in results.items():  # analyses that declare keep_attributes keep units/long_name
-        if getattr(obj, "keep_attributes", False):
-            r = obj.results
-            for v in r.data_vars:
-                ds[f"{name}_{v}"].attrs = dict(r[v].attrs)
-            for c in r.coords:
-                if c != "tau" and r[c].attrs:  # its own coordinates (flow_tau, wavenumber, ...)
-                    ds[c].attrs = dict(r[c].attrs)
+    for name, obj in results.items():  # each analysis's own units / long_name
+        r = obj.results
+        for v in r.data_vars:
+            ds[f"{name}_{v}"].attrs = dict(r[v].attrs)
+        for c in r.coords:
+            if c != "tau" and r[c].attrs:  # its own coordinates (flow_tau, wavenumber, ...)
+                ds[c].attrs = dict(r[c].attrs)
+    ds = cf_attributes(ds, results, ensemble)
     ds.attrs.update(
         {
             "Conventions": layout.CONVENTIONS,
@@ -157,17 +207,74 @@ def analysis_dataset(results: dict[str, Analysis]):
             "analyses": ", ".join(results),
         }
     )
+    history = ensemble.attrs.get("history") if ensemble is not None else None
+    if history:
+        ds.attrs["history"] = str(history)
     return ds
 
 
-def write_analysis(results: dict[str, Analysis], path) -> Path:
-    """Write :func:`analysis_dataset` atomically to ``path`` (:func:`solver.atomic.atomic_path`)."""
+def cf_attributes(ds, results: dict[str, Analysis], ensemble=None):
+    """Complete the CF attributes of an analysis dataset (the one rule for all analyses).
+
+    * case coordinates: those of the realization coordinates (:data:`study.ensemble.PARAMETER_ATTRS`);
+    * coordinates shared with the ensemble (``tau``, ``separation``, ``count``, ``reduced_speed``,
+      ``wavenumber``, ``cluster_size``, ...; same values): the ensemble's attributes where the
+      analysis gives none, and the ensemble's CF bounds variable (``bounds`` attribute, Sec. 7.1);
+    * :data:`COORD_ATTRS`, :data:`DIMENSIONLESS` (units "1") fill in what is missing;
+      :data:`OVERRIDES` replace.
+    """
+    from study.ensemble import PARAMETER_ATTRS
+
+    for name, attrs in PARAMETER_ATTRS.items():
+        if name in ds.coords:
+            ds[name].attrs = {**attrs, **ds[name].attrs}
+    for name, attrs in COORD_ATTRS.items():
+        if name in ds.coords:
+            ds[name].attrs = {**attrs, **ds[name].attrs}
+    for analysis, names in DIMENSIONLESS.items():
+        if analysis in results:
+            for local in names:
+                full = f"{analysis}_{local}"
+                if full in ds.variables and "units" not in ds[full].attrs:
+                    ds[full].attrs["units"] = "1"
+    for name, attrs in OVERRIDES.items():
+        if name in ds.variables:
+            ds[name].attrs.update(attrs)
+    if ensemble is not None:
+        import numpy as np
+
+        for name in list(ds.coords):
+            if name not in ensemble.coords or name in PARAMETER_ATTRS or ds[name].ndim != 1:
+                continue
+            ens = ensemble[name]
+            if ens.dims != ds[name].dims or not np.array_equal(ens.values, ds[name].values):
+                continue
+            own = {k: v for k, v in ens.attrs.items() if k not in ("bounds", "coordinates")}
+            ds[name].attrs = {**own, **ds[name].attrs}
+            bounds = ens.attrs.get("bounds")
+            if bounds and bounds in ensemble.variables and "realization" not in ensemble[bounds].dims:
+                ds[bounds] = ensemble[bounds].variable.copy()
+                ds[name].attrs["bounds"] = bounds
+    return ds
+
+
+def write_analysis(results: dict[str, Analysis], path, ensemble=None) -> Path:
+    """Write :func:`analysis_dataset` atomically to ``path`` (:func:`solver.atomic.atomic_path`).
+
+    ``history``: the lines of the ``analysis.nc`` it replaces (or else those of the ensemble), then
+    this analysis."""
+    from study.ensemble import _previous_history
+    from study.io import append_history, bounds_names
+
     path = Path(path)
-    ds = analysis_dataset(results)
+    ds = analysis_dataset(results, ensemble)
+    previous = _previous_history(path) or ds.attrs.get("history", "")
+    ds.attrs["history"] = append_history(previous, f"study analyze: {', '.join(results)} into {path.name}")
     for v in ds.variables.values():
         v.encoding = {}
+    encoding = {name: {"_FillValue": None} for name in bounds_names(ds.variables) if name in ds.variables}
     with atomic_path(path) as tmp:
-        ds.to_netcdf(tmp, engine="netcdf4")
+        ds.to_netcdf(tmp, engine="netcdf4", encoding=encoding)
     return path
 
 
@@ -179,6 +286,6 @@ def analyze_campaign(directory) -> tuple[Path, str]:
     directory = Path(directory)
     ds = open_ensemble(directory)
     results = run_campaign_analyses(ds, directory)
-    out = write_analysis(results, directory / ANALYSIS_FILE)
+    out = write_analysis(results, directory / ANALYSIS_FILE, ensemble=ds)
     table = format_table(summary_rows(results), counts=realization_counts(ds))
     return out, table

@@ -17,8 +17,15 @@ def test_merge_writes_ensemble_identical_to_open_ensemble(tmp_path):
     assert path == tmp_path / "ensemble.nc"
     with xr.open_dataset(path) as back:
         back = back.load()
+    # the file's history records the merge (one line; the in-memory ensemble's records open_ensemble)
+    assert back.attrs["history"].endswith(": study merge: 6 run files into ensemble.nc")
+    assert "\n" not in back.attrs["history"]
+    for ds in (back, ens):
+        ds.attrs.pop("history")
     # netCDF stores no MultiIndex: the file holds the plain coordinates, indexed again on open
-    xr.testing.assert_identical(back, open_ensemble(tmp_path, indexed=False))
+    fresh = open_ensemble(tmp_path, indexed=False)
+    fresh.attrs.pop("history")
+    xr.testing.assert_identical(back, fresh)
     xr.testing.assert_identical(index_realizations(back), ens)
 
 

@@ -216,7 +216,9 @@ def test_io_round_trip_is_identical(tmp_path):
     np.testing.assert_array_equal(d["variables"]["e"], [1.0, np.nan, 0.25])
     assert d["attrs"]["n_particles"] == 7 and d["attrs"]["restitution"] == 0.9
     assert "omitted" not in d["attrs"] and d["attrs"]["flag"] == 1
-    np.testing.assert_array_equal(d["attrs"]["diameters"], [1e-3, 2e-3])
+    assert "diameters" not in d["attrs"]  # per-particle data: a variable on `particle` (CF)
+    np.testing.assert_array_equal(d["variables"]["diameters"], [1e-3, 2e-3])
+    assert d["dims"]["diameters"] == ("particle",)
     assert not list(tmp_path.glob("*.part"))
 
 
