@@ -581,7 +581,7 @@ def report_campaign(directory) -> Path:
     out.mkdir(parents=True, exist_ok=True)
     ds = open_ensemble(directory)
     results = run_campaign_analyses(ds, directory)
-    write_analysis(results, directory / ANALYSIS_FILE, ensemble=ds)
+    write_analysis(results, directory / ANALYSIS_FILE, ensemble=ds, program="study report")
     counts = realization_counts(ds)
     table = format_table(summary_rows(results), markdown=True, counts=counts)
 

@@ -258,18 +258,18 @@ def cf_attributes(ds, results: dict[str, Analysis], ensemble=None):
     return ds
 
 
-def write_analysis(results: dict[str, Analysis], path, ensemble=None) -> Path:
+def write_analysis(results: dict[str, Analysis], path, ensemble=None, program: str = "study analyze") -> Path:
     """Write :func:`analysis_dataset` atomically to ``path`` (:func:`solver.atomic.atomic_path`).
 
     ``history``: the lines of the ``analysis.nc`` it replaces (or else those of the ensemble), then
-    this analysis."""
+    a line for this analysis by ``program``."""
     from study.ensemble import _previous_history
     from study.io import append_history, bounds_names
 
     path = Path(path)
     ds = analysis_dataset(results, ensemble)
     previous = _previous_history(path) or ds.attrs.get("history", "")
-    ds.attrs["history"] = append_history(previous, f"study analyze: {', '.join(results)} into {path.name}")
+    ds.attrs["history"] = append_history(previous, f"{program}: {', '.join(results)} into {path.name}")
     for v in ds.variables.values():
         v.encoding = {}
     encoding = {name: {"_FillValue": None} for name in bounds_names(ds.variables) if name in ds.variables}
