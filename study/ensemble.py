@@ -259,6 +259,8 @@ def open_ensemble(directory, *, indexed: bool = True) -> xarray.Dataset:  # noqa
     loaded, skipped, other_version = _load_runs(directory)
     order = ("restitution", "n_particles", "packing_fraction", "seed", "run_id")
     loaded.sort(key=lambda pd: tuple(pd[0][k] for k in order))
+    bounds = _shared_bounds(loaded)
+    loaded = [(p, ds.drop_vars([b for b in bounds if b in ds.variables])) for p, ds in loaded]
     _check_consistent([(p["run_id"], ds) for p, ds in loaded])
 
     names = sorted(set().union(*(p.keys() for p, _ in loaded)))
@@ -266,9 +268,8 @@ def open_ensemble(directory, *, indexed: bool = True) -> xarray.Dataset:  # noqa
     for name in names:
         vals = [p.get(name, np.nan) for p, _ in loaded]
         coords[name] = ("realization", np.asarray(vals), dict(PARAMETER_ATTRS.get(name, {})))
-    bounds = _shared_bounds(loaded)
     ens = xr.concat(
-        [ds.drop_vars(list(bounds)) for _, ds in loaded],
+        [ds for _, ds in loaded],
         dim="realization",
         data_vars="all",
         coords="different",
@@ -277,7 +278,12 @@ def open_ensemble(directory, *, indexed: bool = True) -> xarray.Dataset:  # noqa
         combine_attrs="drop_conflicts",
     )
     ens = ens.assign_coords(coords)
-    ens = ens.assign(bounds)
+    for name, (coord, var) in bounds.items():
+        ens[name] = var
+        ens[coord].attrs["bounds"] = name
+    for v in ens.data_vars.values():  # files of earlier versions put bounds on a data variable
+        if v.attrs.get("bounds") in bounds and v.attrs["bounds"] not in {c for c, _ in bounds.values()}:
+            v.attrs.pop("bounds")
     from study.io import history_line
 
     ens.attrs.update(
@@ -300,23 +306,31 @@ def open_ensemble(directory, *, indexed: bool = True) -> xarray.Dataset:  # noqa
 
 
 def _shared_bounds(loaded: list[tuple[dict, object]]) -> dict:
-    """The CF bounds variables of the runs' coordinates (``count_bounds``, ...), once: they belong to
-    coordinates that every run shares (:func:`_check_consistent`), so they carry no ``realization``.
-    Runs whose bounds differ are refused, naming them."""
-    first = loaded[0][1]
-    names = {
-        str(v.attrs["bounds"]) for v in first.coords.values() if v.attrs.get("bounds") in first.variables
-    }
+    """The CF bounds variables of the runs' coordinates (``count_bounds``, ...) as
+    ``{name: (coordinate, variable)}``, once: they belong to coordinates that every run shares
+    (:func:`_check_consistent`), so they carry no ``realization``. Runs written before a coordinate
+    had its bounds (``separation_bounds``) merge with newer ones; runs whose bounds differ are
+    refused, naming them."""
+    names: dict[str, str] = {}
+    for _, ds in loaded:
+        for coord, v in ds.coords.items():
+            bounds = v.attrs.get("bounds")
+            if bounds and bounds in ds.variables:
+                names[str(bounds)] = str(coord)
     out = {}
-    for name in sorted(names):
-        ref = first[name]
-        for params, ds in loaded[1:]:
-            if name not in ds or not np.array_equal(np.asarray(ds[name].values), np.asarray(ref.values)):
+    for name, coord in sorted(names.items()):
+        having = [(p, ds) for p, ds in loaded if name in ds.variables]
+        first, ref = having[0]
+        for params, ds in having[1:]:
+            if not np.array_equal(np.asarray(ds[name].values), np.asarray(ref[name].values)):
                 raise ValueError(
-                    f"runs disagree on the bin bounds {name!r} (run {loaded[0][0]['run_id']} and run "
+                    f"runs disagree on the bin bounds {name!r} (run {first['run_id']} and run "
                     f"{params['run_id']}); they cannot be merged into one ensemble"
                 )
-        out[name] = ref.variable.copy()
+        var = ref[name].variable.copy()
+        var.attrs = {k: v for k, v in var.attrs.items() if k != "units"}  # CF Sec. 7.1 (older files)
+        var.encoding = {}
+        out[name] = (coord, var)
     return out
 
 

@@ -304,3 +304,43 @@ def test_run_files_record_every_library_that_affects_results(campaign):
     assert attrs["netcdf_library_version"] == netCDF4.__netcdf4libversion__
     assert attrs["hdf5_library_version"] == netCDF4.__hdf5libversion__
     assert attrs["numpy_version"] == np.__version__
+
+
+def _old_layout(path: Path) -> None:
+    """Rewrite a run file in the layout of earlier versions: no ``separation_bounds``, bounds with
+    ``units``, the ``bounds`` of n(M) on the distribution instead of on ``cluster_size``."""
+    import xarray as xr
+
+    with xr.open_dataset(path, mask_and_scale=False) as ds:
+        ds = ds.load()
+    ds = ds.drop_vars("separation_bounds")
+    del ds["separation"].attrs["bounds"]
+    for name in ("count_bounds", "cluster_size_bounds", "reduced_speed_bounds", "wavenumber_bounds"):
+        ds[name].attrs["units"] = "1"
+    del ds["cluster_size"].attrs["bounds"]
+    ds["cluster_size_distribution"].attrs["bounds"] = "cluster_size_bounds"
+    tmp = path.with_name("old.tmp.nc")
+    ds.to_netcdf(tmp)
+    tmp.replace(path)
+
+
+def test_runs_of_the_older_layout_merge_with_newer_ones(campaign, tmp_path):
+    import shutil
+
+    from study.ensemble import open_ensemble
+
+    shutil.copytree(campaign["main"] / "runs", tmp_path / "runs")
+    files = sorted((tmp_path / "runs").glob("*.nc"))
+    for path in files[::2]:  # half of them, the first one among them
+        _old_layout(path)
+    mixed = open_ensemble(tmp_path, indexed=False)
+    with _open(campaign["main"] / "ensemble.nc") as new:
+        for coord, bounds in BINNED.items():
+            assert mixed[coord].attrs["bounds"] == bounds
+            assert mixed[bounds].dims[0] == coord and "units" not in mixed[bounds].attrs
+            np.testing.assert_array_equal(mixed[bounds].values, new.variables[bounds][...])
+    assert "bounds" not in mixed["cluster_size_distribution"].attrs
+    for path in files[1::2]:  # every file old: there are no separation bounds to give
+        _old_layout(path)
+    old = open_ensemble(tmp_path, indexed=False)
+    assert "separation_bounds" not in old and old["count"].attrs["bounds"] == "count_bounds"
