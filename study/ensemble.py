@@ -352,28 +352,15 @@ def merge_campaign(directory) -> Path:
     """Write :func:`open_ensemble` of ``directory`` to ``directory/ensemble.nc``; return its path.
 
     The file's ``history`` keeps the lines of the ``ensemble.nc`` it replaces and adds this merge."""
-    from study.io import append_history
+    from study.io import append_history, file_history
 
     directory = Path(directory)
     ens = open_ensemble(directory, indexed=False)  # netCDF stores no MultiIndex: plain coordinates
     out = directory / layout.ENSEMBLE_FILE
     ens.attrs["history"] = append_history(
-        _previous_history(out), f"study merge: {ens.attrs['n_realizations']} run files into {out.name}"
+        file_history(out), f"study merge: {ens.attrs['n_realizations']} run files into {out.name}"
     )
     encoding = ensemble_encoding(ens)
     with atomic_path(out) as tmp:
         ens.to_netcdf(tmp, engine="netcdf4", encoding=encoding)
     return out
-
-
-def _previous_history(path: Path) -> str:
-    """The ``history`` of an existing netCDF file ('' if there is none or it cannot be read)."""
-    if not path.exists():
-        return ""
-    import netCDF4
-
-    try:
-        with netCDF4.Dataset(path) as ds:
-            return str(getattr(ds, "history", ""))
-    except (OSError, RuntimeError):
-        return ""

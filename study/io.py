@@ -198,6 +198,20 @@ def append_history(previous: str | None, text: str) -> str:
     return "\n".join([*lines, history_line(text)])
 
 
+def file_history(path: str | Path) -> str:
+    """The ``history`` of an existing netCDF file ('' if there is none or it cannot be read)."""
+    path = Path(path)
+    if not path.exists():
+        return ""
+    import netCDF4
+
+    try:
+        with netCDF4.Dataset(path) as ds:
+            return str(getattr(ds, "history", ""))
+    except (OSError, RuntimeError):
+        return ""
+
+
 def bounds_names(*groups: Mapping[str, Any]) -> set[str]:
     """Names of the bounds variables (CF Sec. 7.1) named by the ``bounds`` attribute of any variable
     in ``groups`` (mappings name -> (..., attrs) as :func:`write_run` takes, or xarray variables)."""

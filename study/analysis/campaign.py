@@ -263,12 +263,11 @@ def write_analysis(results: dict[str, Analysis], path, ensemble=None, program: s
 
     ``history``: the lines of the ``analysis.nc`` it replaces (or else those of the ensemble), then
     a line for this analysis by ``program``."""
-    from study.ensemble import _previous_history
-    from study.io import append_history, bounds_names
+    from study.io import append_history, bounds_names, file_history
 
     path = Path(path)
     ds = analysis_dataset(results, ensemble)
-    previous = _previous_history(path) or ds.attrs.get("history", "")
+    previous = file_history(path) or ds.attrs.get("history", "")
     ds.attrs["history"] = append_history(previous, f"{program}: {', '.join(results)} into {path.name}")
     for v in ds.variables.values():
         v.encoding = {}
