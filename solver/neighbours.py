@@ -48,6 +48,25 @@ def wrapped(positions, L):
 
 
 @njit(**JIT)
+def gather_rows(P, ids, c0, L):
+    """``out[ids[i]] = P[i, c0:c0 + 2]`` ((N, 2) float64, particle order), folded ``% L`` when
+    ``L > 0``: the bits of ``Simulation.positions`` (``P[:, X:Y+1] % L`` scattered by ``ids``) and of
+    ``Simulation.velocities`` (``L = 0``) at a tenth of their cost. A coordinate already in ``(0, L)``
+    is its own remainder (``x % L == x`` exactly there); the others (``0``, ``-0``, outside) take
+    Python's ``%`` (fmod with the sign of ``L``, as ``np.mod``)."""
+    n = P.shape[0]
+    out = np.empty((n, 2))
+    for i in range(n):
+        j = ids[i]
+        for c in range(2):
+            p = P[i, c0 + c]
+            if L > 0.0 and not (0.0 < p < L):
+                p = p % L
+            out[j, c] = p
+    return out
+
+
+@njit(**JIT)
 def cell_list(x, L, side):
     """Counting sort of wrapped positions into ``nc x nc`` cells of side ``L / nc >= side``.
 
@@ -244,19 +263,145 @@ def cluster_labels(n, pi, pj, pdx, pdy, diam, poly, S):
     return labels
 
 
+#: Cells of the fused cluster search hold about this many particles (side >= the cutoff always).
+CLUSTER_CELL_OCCUPANCY = 0.7
+
+
+@njit(**JIT)
+def _cluster_roots(x, L, diam, poly, f):
+    """Union-find over the bonds of cutoff factor ``f = 1 + S`` found in one cell sweep, no pair list.
+
+    The bond test is :func:`cluster_labels`' (``dx^2 + dy^2 < cut^2``, minimum image of
+    :func:`_min_image`, ``cut = f (d_i + d_j)/2`` or ``f d``); cells of side ``>= f max(d)`` holding
+    about :data:`CLUSTER_CELL_OCCUPANCY` particles, each particle against the later particles of its
+    own cell and the next cell of its row, and the three cells of the next row, as contiguous ranges
+    of the cell-sorted arrays (every cell pair once). Returns the cluster size of every cluster
+    ((n_clusters,) int64, in the order of each cluster's first particle in cell order), or an empty
+    array when the box has fewer than 3 cells a side (the caller then uses :func:`sorted_pairs`)."""
+    n = x.shape[0]
+    dmax = diam[0]
+    for i in range(diam.shape[0]):
+        dmax = max(dmax, diam[i])
+    rcut = f * dmax
+    side = max(rcut, math.sqrt(CLUSTER_CELL_OCCUPANCY * L * L / max(n, 1)))
+    if int(L / side) < 3:
+        return np.empty(0, dtype=np.int64)
+    nc, start, order = cell_list(x, L, side)
+    xs = np.empty(n)
+    ys = np.empty(n)
+    ds = np.empty(n if poly else 1)
+    for a in range(n):
+        xs[a] = x[order[a], 0]
+        ys[a] = x[order[a], 1]
+        if poly:
+            ds[a] = diam[order[a]]
+    if not poly:
+        ds[0] = diam[0]
+    cut0 = f * ds[0]
+    cut02 = cut0 * cut0
+    hb = 0.5 * L
+    parent = np.arange(n)
+    rlo = np.empty(4, dtype=np.int64)
+    rhi = np.empty(4, dtype=np.int64)
+    for cy in range(nc):
+        row = cy * nc
+        ny = cy + 1 if cy + 1 < nc else 0
+        r0 = ny * nc
+        for cx in range(nc):
+            c = row + cx
+            nr = 0
+            if cx + 1 < nc:
+                own_end = start[c + 2]
+            else:
+                own_end = start[c + 1]
+                rlo[nr] = start[row]
+                rhi[nr] = start[row + 1]
+                nr += 1
+            lo = cx - 1
+            hi = cx + 1
+            if lo < 0:
+                rlo[nr] = start[r0 + nc - 1]
+                rhi[nr] = start[r0 + nc]
+                nr += 1
+                lo = 0
+            if hi >= nc:
+                rlo[nr] = start[r0]
+                rhi[nr] = start[r0 + 1]
+                nr += 1
+                hi = nc - 1
+            rlo[nr] = start[r0 + lo]
+            rhi[nr] = start[r0 + hi + 1]
+            nr += 1
+            for a in range(start[c], start[c + 1]):
+                xa = xs[a]
+                ya = ys[a]
+                for q in range(-1, nr):
+                    if q < 0:
+                        b0 = a + 1
+                        b1 = own_end
+                    else:
+                        b0 = rlo[q]
+                        b1 = rhi[q]
+                    for b in range(b0, b1):
+                        ex = _min_image(xs[b] - xa, L, hb)
+                        ey = _min_image(ys[b] - ya, L, hb)
+                        r2 = ex * ex + ey * ey
+                        if poly:
+                            cut = f * (0.5 * (ds[a] + ds[b]))
+                            bond = r2 < cut * cut
+                        else:
+                            bond = r2 < cut02
+                        if bond:
+                            ri = _find(parent, a)
+                            rj = _find(parent, b)
+                            if ri != rj:
+                                if ri < rj:
+                                    parent[rj] = ri
+                                else:
+                                    parent[ri] = rj
+    size = np.zeros(n, dtype=np.int64)
+    for i in range(n):
+        size[_find(parent, i)] += 1
+    m = 0
+    for i in range(n):
+        if size[i] > 0:
+            m += 1
+    out = np.empty(m, dtype=np.int64)
+    m = 0
+    for i in range(n):
+        if size[i] > 0:
+            out[m] = size[i]
+            m += 1
+    return out
+
+
 def cluster_sizes(x, L, diam, S):
-    """Cluster sizes for each cutoff: a list of ``(n_clusters,)`` int64 arrays, in no particular order
-    (the order of :func:`cluster_labels` in the cell order of :func:`sorted_pairs`).
+    """Cluster sizes for each cutoff: a list of ``(n_clusters,)`` int64 arrays, in no particular order.
 
     ``x`` (N, 2) wrapped positions (m), ``diam`` (N,) diameters (m), ``S`` a sequence of cutoffs >= 0.
+    One cutoff: one fused cell sweep with union-find (:func:`_cluster_roots`); several cutoffs (or
+    a box of fewer than 3 cells a side): one pair search at the largest cutoff
+    (:func:`sorted_pairs`) and a labelling per cutoff (:func:`cluster_labels`). Both find the same
+    bonds, hence the same clusters.
     """
     S = np.asarray(S, dtype=np.float64).ravel()
     diam = np.ascontiguousarray(diam, dtype=np.float64)
     poly = bool(np.ptp(diam) > 0.0)
+    x = np.ascontiguousarray(x, dtype=np.float64)
+    if S.size == 1 and x.shape[0] > 0:
+        sizes = _cluster_roots(x, float(L), diam if poly else diam[:1], poly, 1.0 + float(S[0]))
+        if sizes.size:
+            return [sizes]
     rcut = (1.0 + float(S.max())) * float(diam.max())
     order, a, b, dx, dy = sorted_pairs(np.ascontiguousarray(x, dtype=np.float64), float(L), rcut)
     labels = cluster_labels(x.shape[0], a, b, dx, dy, diam[order] if poly else diam[:1], poly, S)
     return [np.bincount(lab) for lab in labels]
+
+
+#: The rdf's cells are ``edges[-1] / RDF_SPLIT`` wide (at least), searched ``RDF_SPLIT`` cells each way:
+#: the cells visited cover ``(2k + 1)^2 / (2 k^2)`` r_max^2 per particle, 4.5 at k = 1, 3.1 at k = 2,
+#: against the half disc's 1.57 (fewer distances for nothing; measured in docs/benchmarks.md).
+RDF_SPLIT = 2
 
 
 @njit(**JIT)
@@ -266,7 +411,119 @@ def pair_counts(x, L, edges):
     ``edges`` (m, increasing); ``r`` is scipy's periodic distance (a coordinate difference beyond
     ``L/2`` in magnitude is wrapped by ``L``), compared as ``r^2`` against ``edges^2`` like
     ``cKDTree.count_neighbors``. Needs ``edges[-1] < L / 2``.
+
+    Cells of side ``>= edges[-1] / RDF_SPLIT``; each particle meets the later particles of its own
+    row of cells up to ``RDF_SPLIT`` cells on, and the ``2 RDF_SPLIT + 1`` cells of each of the next
+    ``RDF_SPLIT`` rows, as contiguous ranges of the cell-sorted arrays (every cell pair once). Boxes
+    with fewer than ``2 RDF_SPLIT + 1`` such cells a side use the half stencil on cells of side
+    ``edges[-1]`` (:func:`_pair_counts_stencil`). The counts are integers: any visiting order gives
+    the same ones.
     """
+    k = RDF_SPLIT
+    if int(L / (edges[edges.shape[0] - 1] / k)) >= 2 * k + 1:
+        return _pair_counts_rows(x, L, edges, k)
+    return _pair_counts_stencil(x, L, edges)
+
+
+@njit(**JIT)
+def _pair_counts_rows(x, L, edges, k):
+    """:func:`pair_counts` on cells of side ``>= edges[-1] / k`` with row ranges (needs ``nc >= 2k + 1``)."""
+    n = x.shape[0]
+    nb = edges.shape[0] - 1
+    e2 = edges * edges
+    e0 = edges[0]
+    inv_dr = nb / (edges[nb] - edges[0])
+    hb = 0.5 * L
+    counts = np.zeros(nb, dtype=np.int64)
+    nc, start, order = cell_list(x, L, edges[nb] / k)
+    xs = np.empty(n)
+    ys = np.empty(n)
+    for a in range(n):
+        xs[a] = x[order[a], 0]
+        ys[a] = x[order[a], 1]
+    buf = np.empty(n)
+    # slots: 0 for r <= edges[0], 1 + b for bin b, nb + 1 for r > edges[-1]
+    ext = np.empty(nb + 3)
+    ext[0] = -np.inf
+    ext[1 : nb + 2] = e2
+    ext[nb + 2] = np.inf
+    slots = np.zeros(nb + 2, dtype=np.int64)
+    # ranges [rlo, rhi) of the cell-sorted arrays met by every particle of a cell (the own row's
+    # first range starts after the particle itself and is handled apart)
+    rlo = np.empty(2 * k + 2, dtype=np.int64)
+    rhi = np.empty(2 * k + 2, dtype=np.int64)
+    for cy in range(nc):
+        row = cy * nc
+        for cx in range(nc):
+            c = row + cx
+            nr = 0
+            # own row: cells cx .. cx + k (the own cell from a + 1 on: below)
+            if cx + k < nc:
+                own_end = start[row + cx + k + 1]
+            else:
+                own_end = start[row + nc]
+                rlo[nr] = start[row]
+                rhi[nr] = start[row + cx + k - nc + 1]
+                nr += 1
+            # rows cy + 1 .. cy + k: cells cx - k .. cx + k
+            for dy in range(1, k + 1):
+                ny = cy + dy
+                if ny >= nc:
+                    ny -= nc
+                r0 = ny * nc
+                lo = cx - k
+                hi = cx + k
+                if lo < 0:
+                    rlo[nr] = start[r0 + lo + nc]
+                    rhi[nr] = start[r0 + nc]
+                    nr += 1
+                    lo = 0
+                if hi >= nc:
+                    rlo[nr] = start[r0]
+                    rhi[nr] = start[r0 + hi - nc + 1]
+                    nr += 1
+                    hi = nc - 1
+                rlo[nr] = start[r0 + lo]
+                rhi[nr] = start[r0 + hi + 1]
+                nr += 1
+            for a in range(start[c], start[c + 1]):
+                xa = xs[a]
+                ya = ys[a]
+                m = 0
+                for q in range(-1, nr):
+                    if q < 0:
+                        b0 = a + 1
+                        b1 = own_end
+                    else:
+                        b0 = rlo[q]
+                        b1 = rhi[q]
+                    # squared distances first (a branch-free loop), then the bins
+                    for b in range(b0, b1):
+                        dx = xs[b] - xa
+                        dy = ys[b] - ya
+                        dx = dx + L if dx < -hb else (dx - L if dx > hb else dx)
+                        dy = dy + L if dy < -hb else (dy - L if dy > hb else dy)
+                        buf[m] = dx * dx + dy * dy
+                        m += 1
+                # every distance gets a slot, without a data-dependent branch (half of them are
+                # beyond edges[-1]): slot s holds ext[s] < r^2 <= ext[s + 1]
+                for j in range(m):
+                    r2 = buf[j]
+                    s = int((math.sqrt(r2) - e0) * inv_dr) + 1
+                    s = min(max(s, 0), nb + 1)
+                    while ext[s] >= r2:  # exact: r^2 against the squared edges only
+                        s -= 1
+                    while ext[s + 1] < r2:
+                        s += 1
+                    slots[s] += 1
+    for b in range(nb):
+        counts[b] = slots[b + 1]
+    return counts
+
+
+@njit(**JIT)
+def _pair_counts_stencil(x, L, edges):
+    """:func:`pair_counts` with the half stencil on cells of side ``>= edges[-1]`` (any box)."""
     n = x.shape[0]
     nb = edges.shape[0] - 1
     e2 = edges * edges
@@ -379,6 +636,35 @@ def bond_order(order, pa, pb, pdx, pdy, rcut):
             re[p] = sre[a] / snb[a]
             im[p] = sim[a] / snb[a]
     return re, im, nnb
+
+
+@njit(**JIT)
+def box_sums(x, v, m, b, nb):
+    """Per-box count, mass, momentum (x, y) and kinetic energy of the ``flow`` probe, one pass.
+
+    Box ``(iy, ix)`` with ``ix = min(int(x / b), nb - 1)`` (the same for y); returns five ``(nb, nb)``
+    arrays indexed ``[iy, ix]``: count (int64), sum m, sum m v_x, sum m v_y, sum ``(m / 2) (v_x^2 +
+    v_y^2)`` (float64). Each sum adds the particles in index order with the terms computed as
+    ``numpy.bincount(c, weights=...)`` computes them (``m * v_x``, ``0.5 * m * (v_x**2 + v_y**2)``), so
+    the bits are those of the bincounts it replaces."""
+    n = x.shape[0]
+    cnt = np.zeros((nb, nb), dtype=np.int64)
+    mass = np.zeros((nb, nb))
+    jx = np.zeros((nb, nb))
+    jy = np.zeros((nb, nb))
+    ke = np.zeros((nb, nb))
+    for i in range(n):
+        ix = min(int(x[i, 0] / b), nb - 1)
+        iy = min(int(x[i, 1] / b), nb - 1)
+        mi = m[i]
+        vx = v[i, 0]
+        vy = v[i, 1]
+        cnt[iy, ix] += 1
+        mass[iy, ix] += mi
+        jx[iy, ix] += mi * vx
+        jy[iy, ix] += mi * vy
+        ke[iy, ix] += (0.5 * mi) * (vx * vx + vy * vy)
+    return cnt, mass, jx, jy, ke
 
 
 # ---- the scipy implementations these kernels replace (reference for tests and benchmarks) ----------

@@ -50,7 +50,7 @@ from typing import Any
 
 import numpy as np
 
-from solver.probe_base import Probe
+from solver.probe_base import Probe, sim_positions, sim_velocities
 from solver.probes_structure import STRUCTURE_DEFAULTS, ClusterProbe, FlowProbe, OrderProbe
 
 PROBE_NAMES = ("energy", "clusters", "rdf", "collision_counts", "snapshot", "velocity", "flow", "order")
@@ -235,7 +235,7 @@ class PairCorrelationProbe(Probe):
         return counts.astype(np.float64) / self._ideal
 
     def sample(self, sim, k, tau):
-        return {"g": self.pair_correlation(sim.positions)}
+        return {"g": self.pair_correlation(sim_positions(sim))}
 
 
 class _IntervalCounts:
@@ -581,7 +581,7 @@ class SnapshotProbe(Probe):
         pending = np.isnan(self._tau)
         due = pending & (self._requested <= tau * tol)
         if np.any(due):
-            pos = _wrapped_positions(sim.positions, self.scene.box_length)
+            pos = _wrapped_positions(sim_positions(sim), self.scene.box_length)
             for i in np.flatnonzero(due):
                 if np.isfinite(self._start_t[i]):
                     c0, t0, tau0 = self._start_counts[i], self._start_t[i], self._start_tau[i]
@@ -834,7 +834,7 @@ class VelocityProbe(Probe):
         return e * (e.size / total)
 
     def sample(self, sim, k, tau):
-        v = np.ascontiguousarray(sim.velocities, dtype=np.float64)
+        v = sim_velocities(sim)
         hist = np.zeros(self._nbin, dtype=np.int64)
         m2, m3, over = self._kernel(v, self._m, 1.0 / self.options["dc"], hist)
         n = v.shape[0]

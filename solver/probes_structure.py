@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from solver.probe_base import Probe
+from solver.probe_base import Probe, sim_positions, sim_velocities
 
 #: taus at which ``flow`` and ``order`` keep per-box / per-particle fields: the snapshot probe's
 #: default taus (solver.probes.PROBE_DEFAULTS["snapshot"]), so that the fields go with its positions.
@@ -271,7 +271,7 @@ class ClusterProbe(Probe):
         return n / sizes.size, int(sizes.max()), float(np.sum(sizes.astype(np.float64) ** 2) / n)
 
     def sample(self, sim, k, tau):
-        all_sizes = self.cluster_sizes_all(sim.positions)
+        all_sizes = self.cluster_sizes_all(sim_positions(sim))
         mean, mmax, wmean = self._moments(all_sizes[0])
         # clusters of each size 0 .. N, summed over the bins [e_b, e_b+1) (O(N), no search)
         e = self._edges
@@ -358,7 +358,7 @@ class FlowProbe(Probe):
         self.options["taus"] = tuple(float(t) for t in taus)
         self._L, self._d, self._nb = L, d, nb
         self._b = L / nb
-        self._m = scene.mass_array()
+        self._m = np.ascontiguousarray(scene.mass_array(), dtype=np.float64)
         self._M = float(self._m.sum())
         self._n = scene.n_particles
         # Fourier grid of rfft2 on (box_y, box_x): k_y along axis 0, k_x along axis 1 (half plane)
@@ -463,20 +463,12 @@ class FlowProbe(Probe):
 
     def fields(self, sim):
         """Per-box count, mass, momentum (2) and kinetic energy, (nb, nb) each, indexed [box_y, box_x]."""
-        nb = self._nb
-        x = _wrapped_positions(sim.positions, self._L)
-        v = np.asarray(sim.velocities, dtype=np.float64)
-        ix = np.minimum((x[:, 0] / self._b).astype(np.int64), nb - 1)
-        iy = np.minimum((x[:, 1] / self._b).astype(np.int64), nb - 1)
-        c = iy * nb + ix
-        m = self._m
-        size = nb * nb
-        cnt = np.bincount(c, minlength=size).reshape(nb, nb)
-        mass = np.bincount(c, weights=m, minlength=size).reshape(nb, nb)
-        jx = np.bincount(c, weights=m * v[:, 0], minlength=size).reshape(nb, nb)
-        jy = np.bincount(c, weights=m * v[:, 1], minlength=size).reshape(nb, nb)
-        ke = np.bincount(c, weights=0.5 * m * (v[:, 0] ** 2 + v[:, 1] ** 2), minlength=size).reshape(nb, nb)
-        return cnt, mass, jx, jy, ke
+        from solver.neighbours import box_sums
+
+        x = _wrapped_positions(sim_positions(sim), self._L)
+        v = sim_velocities(sim)
+        # one pass over the particles (the bits of five numpy.bincount calls)
+        return box_sums(x, v, self._m, float(self._b), int(self._nb))
 
     def _shell_mean(self, power):
         s = np.bincount(self._shell, weights=power.ravel() * self._wgt, minlength=self._smax + 1)
@@ -689,7 +681,7 @@ class OrderProbe(Probe):
         return re + 1j * im, nnb
 
     def sample(self, sim, k, tau):
-        psi, nnb = self.psi6(sim.positions)
+        psi, nnb = self.psi6(sim_positions(sim))
         a = np.abs(psi)
         n = a.size
         crystal = (a > self.options["threshold"]) & (nnb >= self.options["min_neighbours"])
