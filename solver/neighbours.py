@@ -667,6 +667,83 @@ def box_sums(x, v, m, b, nb):
     return cnt, mass, jx, jy, ke
 
 
+@njit(**JIT)
+def bond_order_sweep(x, L, rcut):
+    """:func:`bond_order` of :func:`sorted_pairs` ``(x, L, rcut)`` in one pass, without the pair list.
+
+    The sweep of :func:`_fill_pairs` (the same cells, the same order of cells, stencil cells and
+    particles) adds each bond to the sums of its two disks where the pair list would have listed
+    it, so every sum sees the same terms in the same order as in :func:`bond_order`: the same bits.
+    Returns ``(re, im, nnb)`` as :func:`bond_order`."""
+    n = x.shape[0]
+    side = max(rcut, math.sqrt(CELL_OCCUPANCY * L * L / max(n, 1)))
+    nc, start, order = cell_list(x, L, side)
+    xs = np.empty(n)
+    ys = np.empty(n)
+    for a in range(n):
+        xs[a] = x[order[a], 0]
+        ys[a] = x[order[a], 1]
+    r2 = rcut * rcut
+    hb = 0.5 * L
+    sre = np.zeros(n)
+    sim = np.zeros(n)
+    snb = np.zeros(n, dtype=np.int64)
+    for cy in range(nc):
+        for cx in range(nc):
+            c = cy * nc + cx
+            if start[c] == start[c + 1]:
+                continue
+            for s in range(5 if nc >= 3 else 9):
+                if nc >= 3:
+                    ny = cy + _SY[s]
+                    nx = cx + _SX[s]
+                    if ny >= nc:
+                        ny -= nc
+                    if nx >= nc:
+                        nx -= nc
+                    if nx < 0:
+                        nx += nc
+                    c2 = ny * nc + nx
+                else:  # 1 or 2 cells a side: every cell pair (c, c2) with c <= c2 once
+                    c2 = s
+                    if c2 >= nc * nc or c2 < c:
+                        continue
+                own = c2 == c
+                for a in range(start[c], start[c + 1]):
+                    xa = xs[a]
+                    ya = ys[a]
+                    b0 = a + 1 if own else start[c2]
+                    for b in range(b0, start[c2 + 1]):
+                        dx = _min_image(xs[b] - xa, L, hb)
+                        dy = _min_image(ys[b] - ya, L, hb)
+                        q2 = dx * dx + dy * dy
+                        if q2 <= r2 and q2 != 0.0:
+                            # exp(6 i theta) = ((dx + i dy)/r)^6, the arithmetic of bond_order
+                            p = dx * dx - dy * dy
+                            w = 2.0 * dx * dy
+                            u = p * p - w * w
+                            e = 2.0 * p * w
+                            r6 = q2 * q2 * q2
+                            c6 = (u * p - e * w) / r6
+                            s6 = (u * w + e * p) / r6
+                            sre[a] += c6
+                            sim[a] += s6
+                            sre[b] += c6
+                            sim[b] += s6
+                            snb[a] += 1
+                            snb[b] += 1
+    re = np.zeros(n)
+    im = np.zeros(n)
+    nnb = np.zeros(n, dtype=np.int64)
+    for a in range(n):
+        p = order[a]
+        nnb[p] = snb[a]
+        if snb[a] > 0:
+            re[p] = sre[a] / snb[a]
+            im[p] = sim[a] / snb[a]
+    return re, im, nnb
+
+
 # ---- the scipy implementations these kernels replace (reference for tests and benchmarks) ----------
 def ckdtree_cluster_sizes(x, L, diam, S):
     """Cluster sizes by ``cKDTree.query_pairs`` + ``connected_components`` (the former ClusterProbe code)."""

@@ -245,9 +245,11 @@ class _IntervalCounts:
         self.prev_counts = np.zeros(n, dtype=np.int64)
         self.prev_t = 0.0
 
-    def advance(self, sim) -> tuple[np.ndarray, float]:
-        """Counts since the previous sample ((N,) int64) and the interval length (s); moves on."""
-        counts = np.asarray(sim.collision_counts, dtype=np.int64)
+    def advance(self, sim, counts: np.ndarray | None = None) -> tuple[np.ndarray, float]:
+        """Counts since the previous sample ((N,) int64) and the interval length (s); moves on.
+        ``counts``: ``sim.collision_counts`` if the caller has it already (not read again)."""
+        if counts is None:
+            counts = np.asarray(sim.collision_counts, dtype=np.int64)
         delta = counts - self.prev_counts
         dt = float(sim.t) - self.prev_t
         self.prev_counts = counts.copy()
@@ -600,7 +602,7 @@ class SnapshotProbe(Probe):
             self._start_counts[i] = counts
             self._start_t[i] = t
             self._start_tau[i] = tau
-        self._memory.advance(sim)
+        self._memory.advance(sim, counts)
         self._prev_tau = tau
         return {}
 

@@ -676,8 +676,8 @@ class OrderProbe(Probe):
         from solver import neighbours
 
         x = _wrapped_positions(positions, self._L)
-        pairs = neighbours.sorted_pairs(x, self._L, self._rc)
-        re, im, nnb = neighbours.bond_order(*pairs, self._rc)
+        # sorted_pairs + bond_order in one sweep (the same sums in the same order: the same bits)
+        re, im, nnb = neighbours.bond_order_sweep(x, self._L, self._rc)
         return re + 1j * im, nnb
 
     def sample(self, sim, k, tau):

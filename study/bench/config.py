@@ -36,6 +36,9 @@ MODES: dict[str, dict[str, Any]] = {
         "probe_collisions": 1_000_000,
         "probe_rounds": 7,
         "sample_reps": 5,
+        "probe_sample_n": (10_000, 100_000, 1_000_000),  # per-sample probe costs (cooled states cached)
+        "probe_demo_r": (0.9, 0.6),  # runs of jobs/demo.toml with every probe timed
+        "probe_first_call": True,  # first-call cost of each probe in a fresh process
     },
     "quick": {
         "speed_n": (1_000, 10_000, 30_000),
@@ -64,6 +67,9 @@ MODES: dict[str, dict[str, Any]] = {
         "probe_collisions": 200_000,
         "probe_rounds": 5,
         "sample_reps": 3,
+        "probe_sample_n": (10_000,),
+        "probe_demo_r": (0.9,),
+        "probe_first_call": True,
     },
     # a few seconds: for the test suite (checks the machinery, the numbers mean nothing)
     "smoke": {
@@ -93,6 +99,9 @@ MODES: dict[str, dict[str, Any]] = {
         "probe_collisions": 10_000,
         "probe_rounds": 2,
         "sample_reps": 1,
+        "probe_sample_n": (500,),
+        "probe_demo_r": (),
+        "probe_first_call": False,
     },
 }
 

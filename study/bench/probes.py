@@ -1,12 +1,19 @@
 """Section ``probes``: a bare run (sampled on a time grid, no probe) against the engine's own benchmark
-(:func:`solver.bench.run`) and against each in-loop bookkeeping flag, and the cost of one sample of
-every sample probe."""
+(:func:`solver.bench.run`) and against each in-loop bookkeeping flag, and the cost of every sample
+probe: its first call in a fresh process (loading its numba kernels from the on-disk cache), one
+steady-state sample on a cooled state at each N, and a run of the demo campaign (``jobs/demo.toml``)
+with every probe timed apart."""
 
 from __future__ import annotations
 
 import gc
+import json
 import math
+import os
+import subprocess
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -104,44 +111,226 @@ def _loop_rows(cfg: dict, n: int, log: Log) -> list[dict]:
     ]
 
 
-def _sample_rows(cfg: dict, n: int, bare_rate: float, log: Log) -> list[dict]:
-    """The cost of one sample of every sample probe on a cooled state (clusters forming), also in
-    collisions of the bare loop (``bare_rate`` per second)."""
+#: The paper's probes (Luding 2002): one sample of them at N = 1e6 should take at most 1 s.
+PAPER_PROBES = ("energy", "clusters", "rdf", "collision_counts", "snapshot")
+#: Samples of a run: the demo campaign's (jobs/demo.toml: tau = 0 and 50 more) and the paper's 81.
+DEMO_SAMPLES = 51
+PAPER_SAMPLES = 81
+#: The cooled state of the per-sample costs: r = CLUSTER_R at this tau (clusters forming).
+SAMPLE_TAU = 50.0
+#: jobs/demo.toml (its scene, sampling and probes), for the run of :func:`_demo_run`.
+DEMO = {
+    "n_particles": 10_000,
+    "packing_fraction": 0.25,
+    "tc": 1e-5,
+    "diameter": 1e-3,
+    "mass": 1.0,
+    "vbar0": 0.1444,
+    "equilibrate": 100.0,
+    "tau_min": 0.01,
+    "tau_max": 1000.0,
+    "samples": 50,
+    "restitutions": (0.9, 0.6),
+    "probes": ("energy", "clusters", "rdf", "collision_counts", "snapshot", "velocity", "flow", "order"),
+    "options": {"snapshot": {"taus": [1.0, 15.7, 62.8, 1000.0]}},
+}
+
+
+def _state_cache() -> Path:
+    """Where cooled states are kept between bench runs (``COOLGAS_BENCH_CACHE`` or ~/.cache)."""
+    return Path(os.environ.get("COOLGAS_BENCH_CACHE", Path.home() / ".cache" / "coolgas-bench"))
+
+
+def _cooled_sim(n: int, log: Log):
+    """A Simulation at tau = SAMPLE_TAU (r = CLUSTER_R, tc = TC_PAPER, 10 elastic collisions per
+    particle first), with collisions since the last sample. The state (positions, velocities) is
+    cached on disk: a cooled N = 1e6 state takes minutes; the cost of a probe depends on the state,
+    not on how it was reached."""
     from solver import Scene, Simulation
-    from solver.probes import PROBE_NAMES, make_probes
 
     scene = Scene(
         n_particles=n, packing_fraction=PACKING_FRACTION, restitution=CLUSTER_R, tc=TC_PAPER, seed=1
     )
+    path = _state_cache() / f"cooled_n{n}_r{CLUSTER_R}_tau{SAMPLE_TAU:g}.npz"
     sim = Simulation(scene, bookkeeping={"counts"})
-    sim.equilibrate(10)
-    tau_s = 50.0
-    sim.advance_to(float(scene.t_of(tau_s)))
+    state = None
+    if path.exists():
+        try:
+            with np.load(path) as f:
+                state = f["positions"], f["velocities"]
+        except (OSError, KeyError, ValueError):
+            state = None
+    if state is not None and state[0].shape == (n, 2):
+        sim.set_state(*state)
+    else:
+        t = time.perf_counter()
+        sim.equilibrate(10)
+        sim.advance_to(float(scene.t_of(SAMPLE_TAU)))
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            tmp = path.with_suffix(".tmp.npz")
+            np.savez(tmp, positions=sim.positions, velocities=sim.velocities)
+            os.replace(tmp, path)
+        except OSError:
+            pass
+        log(f"probes: N={n} cooled state made in {time.perf_counter() - t:.1f} s (cached in {path})")
     sim.advance_collisions(max(1, n // 20))  # collision counts since the last sample: not all 0
+    return scene, sim
+
+
+def _sample_rows(cfg: dict, n: int, bare_rate: float, log: Log) -> list[dict]:
+    """The steady-state cost of one sample of every sample probe on a cooled state (clusters
+    forming), in CPU time (the median of ``sample_reps`` calls after one untimed call), also in
+    collisions of the bare loop (``bare_rate`` per second), and per run of 51 and 81 samples.
+
+    ``snapshot`` is timed twice: at a sample that takes a snapshot (``snapshot (due)``) and at one
+    that does not (its other samples only keep collision counts)."""
+    from solver.probes import PROBE_NAMES, make_probes
+
+    scene, sim = _cooled_sim(n, log)
+    cases = [(name, name, {}) for name in PROBE_NAMES]
+    cases.insert(PROBE_NAMES.index("snapshot") + 1, ("snapshot (due)", "snapshot", {"taus": [0.0]}))
+    cases[PROBE_NAMES.index("snapshot")] = ("snapshot", "snapshot", {"taus": [1e9]})
     rows = []
-    for name in PROBE_NAMES:
-        opts = {"snapshot": {"taus": [0.0]}} if name == "snapshot" else {}
+    for label, name, opts in cases:
         times = []
         for rep in range(cfg["sample_reps"] + 1):
-            p = make_probes([name], scene, opts)[0]
-            t = time.perf_counter()
-            p.sample(sim, 1, tau_s)
-            dt = time.perf_counter() - t
-            if rep:  # the first call pays imports and compilation
+            p = make_probes([name], scene, {name: opts} if opts else {})[0]
+            gc.collect()
+            t = time.process_time()
+            p.sample(sim, 1, SAMPLE_TAU)
+            dt = time.process_time() - t
+            if rep:  # the first call pays imports and kernel loading
                 times.append(dt)
         ms = 1e3 * float(np.median(times))
         rows.append(
             {
                 "n_particles": n,
-                "probe": name,
+                "probe": label,
                 "ms_per_sample": ms,
                 "us_per_particle": 1e3 * ms / n,
                 "equivalent_collisions": ms * 1e-3 * bare_rate,
                 "equivalent_collisions_per_particle": ms * 1e-3 * bare_rate / n,
+                "s_per_demo_run": DEMO_SAMPLES * ms * 1e-3,
+                "s_per_paper_run": PAPER_SAMPLES * ms * 1e-3,
             }
         )
-        log(f"probes: N={n} sample probe {name}: {ms:.3g} ms per sample")
+        log(f"probes: N={n} sample probe {label}: {ms:.3g} ms per sample")
+    by = {r["probe"]: r["ms_per_sample"] for r in rows}
+    for label, names in (
+        ("paper's probes (snapshot due)", [*PAPER_PROBES[:-1], "snapshot (due)"]),
+        ("all probes (snapshot not due)", list(PROBE_NAMES)),
+    ):
+        ms = sum(by[k] for k in names)
+        rows.append(
+            {
+                "n_particles": n,
+                "probe": label,
+                "ms_per_sample": ms,
+                "us_per_particle": 1e3 * ms / n,
+                "equivalent_collisions": ms * 1e-3 * bare_rate,
+                "equivalent_collisions_per_particle": ms * 1e-3 * bare_rate / n,
+                "s_per_demo_run": DEMO_SAMPLES * ms * 1e-3,
+                "s_per_paper_run": PAPER_SAMPLES * ms * 1e-3,
+            }
+        )
     return rows
+
+
+_FIRST_CALL = """
+import json, sys, time
+t = time.perf_counter()
+import numpy as np
+from solver import Scene, Simulation
+from solver.probes import PROBE_NAMES, make_probes
+imports = time.perf_counter() - t
+scene = Scene(n_particles=400, packing_fraction=0.25, restitution=0.9, tc=1e-5, seed=3)
+sim = Simulation(scene, bookkeeping={"counts"})
+sim.equilibrate(5)
+sim.advance_to(float(scene.t_of(1.0)))
+out = {"imports_s": imports}
+for name in PROBE_NAMES:
+    opts = {"snapshot": {"taus": [0.0]}} if name == "snapshot" else {}
+    ts = []
+    for rep in range(3):
+        t = time.perf_counter()
+        p = make_probes([name], scene, opts)[0]
+        p.sample(sim, 1, 1.0)
+        ts.append(time.perf_counter() - t)
+    out[name] = [ts[0], min(ts[1:])]
+print(json.dumps(out))
+"""
+
+
+def _first_call_rows(log: Log) -> dict:
+    """The once-per-process cost of each probe: its first construction and sample in a fresh Python
+    process (numba kernels loaded from the on-disk cache, which the earlier sections filled), minus
+    a later call, on a small scene (N = 400, so the compute is negligible). Probes are called in
+    :data:`solver.probes.PROBE_NAMES` order, so a kernel shared by two probes is charged to the
+    first. A campaign's helper process pays this once, for all its runs."""
+    proc = subprocess.run(
+        [sys.executable, "-c", _FIRST_CALL], capture_output=True, text=True, timeout=600, check=False
+    )
+    if proc.returncode != 0:
+        log(f"probes: first-call measurement failed: {proc.stderr.strip()[-300:]}")
+        return {}
+    doc = json.loads(proc.stdout.strip().splitlines()[-1])
+    out = {"imports_s": doc.pop("imports_s")}
+    for name, (first, later) in doc.items():
+        out[name] = max(0.0, first - later)
+    log("probes: first call (ms): " + ", ".join(f"{k} {1e3 * v:.0f}" for k, v in out.items()))
+    return out
+
+
+def _demo_run(r: float, log: Log) -> dict:
+    """One run of jobs/demo.toml (seed 0, restitution r) as the runner makes it (equilibration,
+    sample 0, then advance and sample on the tau grid), with the CPU time of the event loop and of
+    every probe kept apart. In-process: the probes' kernels are loaded already (see
+    :func:`_first_call_rows` for that once-per-process cost)."""
+    from solver import Scene, Simulation
+    from solver.probes import make_probes
+    from study.spec import Sampling
+
+    d = DEMO
+    scene = Scene(
+        n_particles=d["n_particles"],
+        packing_fraction=d["packing_fraction"],
+        restitution=r,
+        tc=d["tc"],
+        diameter=d["diameter"],
+        mass=d["mass"],
+        vbar0=d["vbar0"],
+        seed=0,
+    )
+    tau = Sampling(d["tau_min"], d["tau_max"], d["samples"]).grid()
+    t_grid = scene.t_of(tau)
+    cpu0 = time.process_time()
+    probes = make_probes(d["probes"], scene, d["options"])
+    sim = Simulation(scene, bookkeeping=frozenset().union(*(p.bookkeeping for p in probes)))
+    sim.equilibrate(d["equilibrate"])
+    spent = dict.fromkeys(d["probes"], 0.0)
+    loop = 0.0
+    for k in range(len(tau)):
+        if k:
+            t = time.process_time()
+            sim.advance_to(float(t_grid[k]))
+            loop += time.process_time() - t
+        for p in probes:
+            t = time.process_time()
+            p.sample(sim, k, float(tau[k]))
+            spent[p.name] += time.process_time() - t
+    total = time.process_time() - cpu0
+    probe_total = sum(spent.values())
+    log(f"probes: demo run r={r}: {total:.2f} s CPU, probes {probe_total:.3f} s ({probe_total / total:.1%})")
+    return {
+        "restitution": r,
+        "samples": len(tau),
+        "run_cpu_s": total,
+        "loop_cpu_s": loop,
+        "probe_cpu_s": probe_total,
+        "probe_share": probe_total / total,
+        "per_probe_s": spent,
+    }
 
 
 def _checks(n: int, loop_rows: list[dict]) -> dict:
@@ -168,13 +357,20 @@ def _checks(n: int, loop_rows: list[dict]) -> dict:
 
 
 def bench_probes(cfg: dict, log: Log) -> dict:
-    """In-loop bookkeeping against a bare run and solver.bench; sample-probe costs."""
+    """In-loop bookkeeping against a bare run and solver.bench; sample-probe costs (first call,
+    steady state per sample and per run); the demo campaign's runs with every probe timed."""
     for bk in BOOKKEEPING_VARIANTS.values():
         warm_kernels(1.0, 0.0, bk)
     loop_rows, sample_rows = [], []
+    bare_rates = {}
     for n in cfg["probe_n"]:
         rows = _loop_rows(cfg, n, log)
         loop_rows += rows
-        bare = next(r["collisions_per_s"] for r in rows if r["variant"] == "bare")
+        bare_rates[n] = next(r["collisions_per_s"] for r in rows if r["variant"] == "bare")
+    for n in cfg.get("probe_sample_n", cfg["probe_n"]):
+        bare = bare_rates.get(n, math.nan)
         sample_rows += _sample_rows(cfg, n, bare, log)
-    return {"loop": loop_rows, "samples": sample_rows, "checks": _checks(cfg["probe_n"][0], loop_rows)}
+    out = {"loop": loop_rows, "samples": sample_rows, "checks": _checks(cfg["probe_n"][0], loop_rows)}
+    out["first_call"] = _first_call_rows(log) if cfg.get("probe_first_call", True) else {}
+    out["demo_runs"] = [_demo_run(r, log) for r in cfg.get("probe_demo_r", ())]
+    return out

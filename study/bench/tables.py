@@ -277,11 +277,15 @@ _LOOP_HEADERS = [
 _SAMPLE_HEADERS = [
     "N",
     "probe",
+    "first call (ms, once per process)",
     "ms per sample",
     "us per particle",
     "= collisions",
     "= collisions per particle",
+    "s per run of 51 samples",
+    "s per run of 81 samples",
 ]
+_DEMO_HEADERS = ["probe", "r", "s per run (CPU)", "ms per sample", "share of the run"]
 
 
 def _loop_line(r: dict) -> list:
@@ -322,21 +326,69 @@ def format_probes(probes: dict) -> str:
         ),
         markdown_table(_LOOP_HEADERS, [_loop_line(r) for r in probes["loop"]]),
         _checks_text(probes["checks"]),
-        "Sample probes (one call at a sample time; state r = 0.9 at tau = 50):\n",
+        (
+            "Sample probes (steady state: the median CPU time of one call at a sample time after an "
+            "untimed one; state r = 0.9 at tau = 50, cached in ~/.cache/coolgas-bench; per run = "
+            "samples x per sample, without the first call; 'snapshot' at a sample that takes no "
+            "snapshot, 'snapshot (due)' at one that does; the sums: the paper's probes energy, "
+            "clusters, rdf, collision_counts and snapshot (due), and all probes):\n"
+        ),
     ]
+    first = probes.get("first_call") or {}
+
+    def _first(name):
+        v = first.get(name)
+        return "-" if v is None else 1e3 * v
+
     body = [
         [
             r["n_particles"],
             r["probe"],
+            _first(r["probe"]),
             r["ms_per_sample"],
             r["us_per_particle"],
-            round(r["equivalent_collisions"]),
+            _count(r["equivalent_collisions"]),
             r["equivalent_collisions_per_particle"],
+            r.get("s_per_demo_run"),
+            r.get("s_per_paper_run"),
         ]
         for r in probes["samples"]
     ]
     out.append(markdown_table(_SAMPLE_HEADERS, body))
+    if first:
+        out.append(
+            "\nFirst call: the first construction and sample of each probe in a fresh process "
+            "(its numba kernels loaded from the on-disk cache) minus a later one, N = 400; a campaign's "
+            f"helper process pays it once for all its runs. Imports of solver and the probes: "
+            f"{1e3 * first.get('imports_s', math.nan):.0f} ms.\n"
+        )
+    demo = probes.get("demo_runs") or []
+    if demo:
+        out.append(
+            "Runs of jobs/demo.toml (N = 10 000, seed 0, 51 samples, every probe; CPU time of the whole "
+            "run, equilibration included; kernels loaded):\n"
+        )
+        rows = []
+        for d in demo:
+            n = d["samples"]
+            for name, sec in d["per_probe_s"].items():
+                rows.append([name, d["restitution"], sec, 1e3 * sec / n, _pct(sec / d["run_cpu_s"])])
+            rows.append(
+                [
+                    "all probes",
+                    d["restitution"],
+                    d["probe_cpu_s"],
+                    1e3 * d["probe_cpu_s"] / n,
+                    _pct(d["probe_share"]),
+                ]
+            )
+            rows.append(["(whole run)", d["restitution"], d["run_cpu_s"], "-", "-"])
+        out.append(markdown_table(_DEMO_HEADERS, rows))
     return "\n".join(out)
+
+
+def _count(x) -> Any:
+    return "-" if x is None or not math.isfinite(x) else round(x)
 
 
 def format_all(result: dict) -> str:
