@@ -1,0 +1,234 @@
+"""The faster probe internals (issue 11, cost) give the bits of the code they replace.
+
+Each fast path is checked against the slower formulation it stands for: the engine's own
+``positions``/``velocities``, the half-stencil pair counts, the pair-list clusters, the numpy bincounts
+of the flow boxes and the pair-list psi6. Bit for bit (``view(int64)``), not within a tolerance.
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+from solver import Scene, Simulation
+from solver import neighbours as nb
+from solver.probe_base import sim_positions, sim_velocities
+
+
+def bits(a):
+    a = np.ascontiguousarray(a)
+    return a.view(np.int64) if a.dtype == np.float64 else a
+
+
+@pytest.fixture(scope="module")
+def cooled():
+    """A real state: r = 0.6 cooled to tau = 30 (clusters forming), N = 3000."""
+    scene = Scene(3000, packing_fraction=0.25, restitution=0.6, tc=1e-5, seed=4)
+    sim = Simulation(scene, bookkeeping={"counts"})
+    sim.equilibrate(5)
+    sim.advance_to(float(scene.t_of(30.0)))
+    return scene, sim
+
+
+def test_sim_positions_and_velocities_are_the_bits_of_the_simulation_properties(cooled):
+    scene, sim = cooled
+    assert np.array_equal(bits(sim_positions(sim)), bits(sim.positions))
+    assert np.array_equal(bits(sim_velocities(sim)), bits(sim.velocities))
+    # rows re-sorted against particle ids (the engine keeps rows in cell order)
+    assert not np.array_equal(sim.ids, np.arange(scene.n_particles))
+
+
+def test_sim_positions_fall_back_to_the_attribute_of_other_objects():
+    class Fake:
+        positions = np.arange(8.0).reshape(4, 2)[::-1]  # not contiguous
+        velocities = -np.arange(8.0).reshape(4, 2)
+
+    p, v = sim_positions(Fake()), sim_velocities(Fake())
+    assert p.flags.c_contiguous and np.array_equal(p, Fake.positions)
+    assert np.array_equal(v, Fake.velocities)
+
+
+def test_gather_rows_folds_as_numpy_mod_on_edge_values():
+    L = 1.7
+    rng = np.random.default_rng(0)
+    P = np.zeros((40, 8))
+    P[:, 0] = rng.uniform(-3 * L, 3 * L, 40)
+    P[:, 1] = rng.uniform(0, L, 40)
+    P[:8, 0] = [0.0, -0.0, L, -L, 2 * L, -1e-300, np.nextafter(L, 0), 5e-324]
+    ids = rng.permutation(40)
+    ref = np.empty((40, 2))
+    ref[ids] = P[:, 0:2] % L
+    assert np.array_equal(bits(nb.gather_rows(P, ids, 0, L)), bits(ref))
+    raw = np.empty((40, 2))
+    raw[ids] = P[:, 0:2]
+    assert np.array_equal(bits(nb.gather_rows(P, ids, 0, 0.0)), bits(raw))  # L = 0: no folding
+
+
+@pytest.mark.parametrize(
+    "L, r_max, n", [(12.0, 1.1, 600), (12.0, 2.3, 300), (10.0, 4.9, 200), (50.0, 5.0, 4000)]
+)
+def test_pair_counts_of_the_row_ranges_are_the_half_stencil_counts(L, r_max, n):
+    # cells per side for the row ranges: 21, 10, 4 (stencil path) and 20
+    rng = np.random.default_rng(2)
+    x = rng.uniform(0, L, (n, 2))
+    x[:4] = [(0.0, 0.0), (L - 0.1, 0.0), (0.0, L - 0.1), (L - 0.05, L - 0.05)]  # across the corners
+    edges = np.linspace(0.2, r_max, 37)
+    ref = nb._pair_counts_stencil(x, L, edges)
+    assert ref.sum() > 0
+    assert np.array_equal(nb.pair_counts(x, L, edges), ref)
+    for k in (1, 2, 3):
+        if int(L / (r_max / k)) >= 2 * k + 1:
+            assert np.array_equal(nb._pair_counts_rows(x, L, edges, k), ref)
+
+
+def test_pair_counts_of_the_row_ranges_on_a_cooled_state_and_a_lattice(cooled):
+    scene, sim = cooled
+    d, L = scene.mean_diameter, scene.box_length
+    edges = d * (0.5 + 0.02 * np.arange(226))
+    x = sim.positions
+    assert np.array_equal(nb.pair_counts(x, L, edges), nb.ckdtree_pair_counts(x, L, edges))
+    # square lattice of spacing 1 in a box of 30: distances sqrt(i^2 + j^2) on bin edges
+    g = np.stack(np.meshgrid(np.arange(30.0), np.arange(30.0)), -1).reshape(-1, 2)
+    e = np.arange(0.5, 5.01, 0.25)
+    assert np.array_equal(nb.pair_counts(g, 30.0, e), nb.ckdtree_pair_counts(g, 30.0, e))
+
+
+@pytest.mark.parametrize("poly", [False, True])
+def test_fused_cluster_sweep_finds_the_pair_list_clusters(cooled, poly):
+    scene, sim = cooled
+    x, L = sim.positions, scene.box_length
+    diam = scene.diameter_array()
+    if poly:
+        diam = diam * np.random.default_rng(5).uniform(0.8, 1.0, diam.size)
+    for S in (0.0, 0.1, 0.2):
+        fused = nb.cluster_sizes(x, L, diam, [S])[0]  # one cutoff: the fused sweep
+        listed = nb.cluster_sizes(x, L, diam, [S, S + 1.0])[0]  # two: pair list + labels
+        assert fused.sum() == scene.n_particles
+        assert np.array_equal(np.sort(fused), np.sort(listed))
+        assert np.array_equal(np.sort(fused), np.sort(nb.ckdtree_cluster_sizes(x, L, diam, S)))
+
+
+def test_fused_cluster_sweep_in_a_box_of_two_cells_falls_back_to_the_pair_list():
+    rng = np.random.default_rng(6)
+    L, d = 3.0, 1.0
+    x = rng.uniform(0, L, (12, 2))
+    sizes = nb.cluster_sizes(x, L, np.full(12, d), [0.1])[0]
+    assert nb._cluster_roots(x, L, np.full(1, d), False, 1.1).size == 0  # 2 cells a side: no sweep
+    assert np.array_equal(np.sort(sizes), np.sort(nb.ckdtree_cluster_sizes(x, L, np.full(12, d), 0.1)))
+
+
+def test_box_sums_are_the_bits_of_the_numpy_bincounts(cooled):
+    scene, sim = cooled
+    L, nb_ = scene.box_length, 13
+    b = L / nb_
+    x, v = sim.positions, sim.velocities
+    m = np.random.default_rng(7).uniform(0.5, 2.0, scene.n_particles)
+    ix = np.minimum((x[:, 0] / b).astype(np.int64), nb_ - 1)
+    iy = np.minimum((x[:, 1] / b).astype(np.int64), nb_ - 1)
+    c = iy * nb_ + ix
+    size = nb_ * nb_
+    ref = [
+        np.bincount(c, minlength=size),
+        np.bincount(c, weights=m, minlength=size),
+        np.bincount(c, weights=m * v[:, 0], minlength=size),
+        np.bincount(c, weights=m * v[:, 1], minlength=size),
+        np.bincount(c, weights=0.5 * m * (v[:, 0] ** 2 + v[:, 1] ** 2), minlength=size),
+    ]
+    got = nb.box_sums(x, v, m, b, nb_)
+    for a, r in zip(got, ref):
+        assert a.shape == (nb_, nb_)
+        assert np.array_equal(bits(a).ravel(), bits(r))
+
+
+def _psi6_reference(x, L, rc):
+    return nb.bond_order(*nb.sorted_pairs(x, L, rc), rc)
+
+
+def test_bond_order_sweep_is_the_pair_list_psi6_bit_for_bit(cooled):
+    scene, sim = cooled
+    rc = 1.2 * scene.mean_diameter
+    x, L = sim.positions, scene.box_length
+    for got, ref in zip(nb.bond_order_sweep(x, L, rc), _psi6_reference(x, L, rc)):
+        assert np.array_equal(bits(got), bits(ref))
+    rng = np.random.default_rng(8)
+    for trial in range(40):  # small boxes (2 to 6 cells a side), lattices with exact ties
+        n = int(rng.integers(2, 200))
+        rc = float(rng.uniform(0.15, 0.45))
+        x = rng.random((n, 2))
+        if trial % 4 == 0:
+            k = math.isqrt(n) + 1
+            x = (np.stack(np.meshgrid(np.arange(k), np.arange(k)), -1).reshape(-1, 2)[:n] + 0.5) / k
+        for got, ref in zip(nb.bond_order_sweep(x, 1.0, rc), _psi6_reference(x, 1.0, rc)):
+            assert np.array_equal(bits(got), bits(ref))
+
+
+def test_probe_samples_on_a_simulation_equal_those_on_its_copied_arrays(cooled):
+    """The probes reading the engine rows give what they give on plain arrays of the same state."""
+    from solver.probes import make_probes
+
+    scene, sim = cooled
+
+    class Plain:
+        positions = sim.positions
+        velocities = sim.velocities
+        collision_counts = sim.collision_counts
+        t = sim.t
+        K0 = sim.K0
+
+        def energy(self):
+            return sim.energy()
+
+    names = ["clusters", "rdf", "velocity", "flow", "order"]
+    a = make_probes(names, scene)
+    b = make_probes(names, scene)
+    for pa, pb in zip(a, b):
+        ra, rb = pa.sample(sim, 0, 1.0), pb.sample(Plain(), 0, 1.0)
+        assert ra.keys() == rb.keys()
+        for key in ra:
+            assert np.array_equal(bits(np.asarray(ra[key])), bits(np.asarray(rb[key]))), (pa.name, key)
+
+
+def test_bench_probe_cost_table_first_call_per_sample_per_run_and_demo_run(monkeypatch, tmp_path):
+    """``study bench``'s probe-cost pieces on tiny sizes: the machinery, not the numbers."""
+    from solver.probes import PROBE_NAMES
+    from study.bench import probes as bp
+    from study.bench.tables import format_probes
+
+    monkeypatch.setenv("COOLGAS_BENCH_CACHE", str(tmp_path))
+    monkeypatch.setattr(bp, "DEMO", {**bp.DEMO, "n_particles": 400, "samples": 6, "tau_max": 5.0})
+    monkeypatch.setattr(bp, "SAMPLE_TAU", 2.0)
+    logged = []
+    rows = bp._sample_rows({"sample_reps": 1}, 500, 1e6, logged.append)
+    assert list(tmp_path.glob("cooled_n500_*.npz"))  # the cooled state is cached ...
+    again = bp._sample_rows({"sample_reps": 1}, 500, 1e6, logged.append)  # ... and reused
+    assert [r["probe"] for r in again] == [r["probe"] for r in rows]
+    by = {r["probe"]: r for r in rows}
+    assert set(PROBE_NAMES) | {"snapshot (due)"} <= set(by)
+    total = by["all probes (snapshot not due)"]["ms_per_sample"]
+    assert total == pytest.approx(sum(by[p]["ms_per_sample"] for p in PROBE_NAMES))
+    assert by["rdf"]["s_per_paper_run"] == pytest.approx(81 * 1e-3 * by["rdf"]["ms_per_sample"])
+    demo = bp._demo_run(0.9, logged.append)
+    assert demo["samples"] == 7 and set(demo["per_probe_s"]) == set(bp.DEMO["probes"])
+    assert 0.0 < demo["probe_cpu_s"] < demo["run_cpu_s"]
+    assert demo["probe_share"] == pytest.approx(demo["probe_cpu_s"] / demo["run_cpu_s"])
+    first = bp._first_call_rows(logged.append)
+    assert set(first) == {"imports_s", *PROBE_NAMES} and all(v >= 0.0 for v in first.values())
+    text = format_probes(
+        {
+            "loop": [],
+            "samples": rows,
+            "checks": {
+                "n_particles": 500,
+                "bare_over_solver_bench": 1.0,
+                "bare_over_solver_bench_cpu": 1.0,
+                "all_bookkeeping_cost": 0.0,
+                "all_bookkeeping_cpu_cost": 0.0,
+                "bare_within_3_percent": True,
+                "all_bookkeeping_within_15_percent": True,
+            },
+            "first_call": first,
+            "demo_runs": [demo],
+        }
+    )
+    for title in ("first call (ms, once per process)", "s per run of 81 samples", "Runs of jobs/demo.toml"):
+        assert title in text
