@@ -374,3 +374,72 @@ def bench_probes(cfg: dict, log: Log) -> dict:
     out["first_call"] = _first_call_rows(log) if cfg.get("probe_first_call", True) else {}
     out["demo_runs"] = [_demo_run(r, log) for r in cfg.get("probe_demo_r", ())]
     return out
+
+
+_AB_CODE = (
+    "import json, sys; from study.bench.probes import _demo_run; "
+    "print(json.dumps(_demo_run(float(sys.argv[1]), lambda m: None)))"
+)
+
+
+def demo_ab(trees: list[str], rounds: int = 3, restitutions=(0.9, 0.6), log: Log = print) -> dict:
+    """Interleaved A/B of the probe cost of a jobs/demo.toml run (:func:`_demo_run`) between source
+    trees: each tree is a directory holding a ``solver/`` package (e.g. ``git archive REV solver |
+    tar -x -C DIR``), imported ahead of this checkout's (``PYTHONPATH=DIR:<repo>``), so the probes
+    and the engine are the tree's and the timing code is this one. Each round runs every tree once
+    per restitution in a fresh process, the order alternating between rounds, so a change of the
+    machine's load hits all trees alike. Returns ``{tree: {r: [run records]}}`` and logs the
+    medians (the first run of a tree may pay numba compilation: give it a round to warm)."""
+    repo = Path(__file__).resolve().parents[2]
+    out: dict = {t: {r: [] for r in restitutions} for t in trees}
+    for rnd in range(rounds):
+        order = trees if rnd % 2 == 0 else trees[::-1]
+        for r in restitutions:
+            for tree in order:
+                env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(Path(tree).resolve()), str(repo)])}
+                proc = subprocess.run(
+                    [sys.executable, "-c", _AB_CODE, str(r)],
+                    cwd=tree,
+                    env=env,
+                    capture_output=True,
+                    text=True,
+                    check=True,
+                )
+                rec = json.loads(proc.stdout.strip().splitlines()[-1])
+                out[tree][r].append(rec)
+                log(
+                    f"round {rnd + 1} r={r} {tree}: run {rec['run_cpu_s']:.2f} s CPU, probes "
+                    f"{rec['probe_cpu_s']:.3f} s ({rec['probe_share']:.1%})"
+                )
+    for tree in trees:
+        for r in restitutions:
+            recs = out[tree][r]
+            per = {k: float(np.median([d["per_probe_s"][k] for d in recs])) for k in recs[0]["per_probe_s"]}
+            n = recs[0]["samples"]
+            log(
+                f"{tree} r={r}: median probe share {float(np.median([d['probe_share'] for d in recs])):.2%}, "
+                f"run {float(np.median([d['run_cpu_s'] for d in recs])):.2f} s, probes "
+                f"{float(np.median([d['probe_cpu_s'] for d in recs])):.3f} s; ms per sample: "
+                + ", ".join(f"{k} {1e3 * v / n:.2f}" for k, v in per.items())
+            )
+    return out
+
+
+if __name__ == "__main__":  # python -m study.bench.probes --ab DIR_A DIR_B [--rounds 3]
+    import argparse
+
+    ap = argparse.ArgumentParser(
+        prog="python -m study.bench.probes",
+        description="Interleaved A/B of the probe cost of a jobs/demo.toml run between source trees.",
+    )
+    ap.add_argument("--ab", nargs="+", required=True, metavar="DIR", help="trees holding a solver/ package")
+    ap.add_argument("--rounds", type=int, default=3)
+    ap.add_argument("--r", type=float, nargs="+", default=[0.9, 0.6], help="restitutions (default 0.9 0.6)")
+    ap.add_argument("--json", help="write the run records to this file")
+    a = ap.parse_args()
+    bad = [t for t in a.ab if not (Path(t) / "solver").is_dir()]
+    if bad:
+        ap.error(f"--ab: {', '.join(bad)}: no solver/ package in the directory")
+    res = demo_ab(a.ab, a.rounds, tuple(a.r))
+    if a.json:
+        Path(a.json).write_text(json.dumps({t: {str(r): v for r, v in d.items()} for t, d in res.items()}))
