@@ -87,8 +87,14 @@ PROBE_DEFAULTS: dict[str, dict[str, Any]] = {
 
 
 def _wrapped_positions(positions: np.ndarray, L: float) -> np.ndarray:
-    """Positions folded into [0, L) exactly (cKDTree(boxsize=L) rejects x == L from round-off)."""
-    x = np.mod(np.asarray(positions, dtype=np.float64), L)
+    """Positions folded into [0, L) exactly (cKDTree(boxsize=L) rejects x == L from round-off).
+
+    Positions strictly inside (0, L) already (a simulation's are) are their own remainders and are
+    returned as they are (``np.mod`` would give the same bits at ten times the cost of the check)."""
+    x = np.asarray(positions, dtype=np.float64)
+    if x.size and float(x.min()) > 0.0 and float(x.max()) < L:
+        return x
+    x = np.mod(x, L)
     x[x >= L] = 0.0
     return x
 

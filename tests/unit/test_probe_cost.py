@@ -232,3 +232,17 @@ def test_bench_probe_cost_table_first_call_per_sample_per_run_and_demo_run(monke
     )
     for title in ("first call (ms, once per process)", "s per run of 81 samples", "Runs of jobs/demo.toml"):
         assert title in text
+
+
+def test_snapshot_wrapping_skips_np_mod_only_where_it_is_the_identity():
+    from solver.probes import _wrapped_positions
+
+    L = 2.5
+    rng = np.random.default_rng(9)
+    inside = rng.uniform(1e-9, L, (50, 2))
+    assert np.array_equal(bits(_wrapped_positions(inside, L)), bits(np.mod(inside, L)))
+    edge = inside.copy()
+    edge[:6, 0] = [0.0, -0.0, L, -1e-300, 3 * L + 0.1, -0.2]
+    ref = np.mod(edge, L)
+    ref[ref >= L] = 0.0
+    assert np.array_equal(bits(_wrapped_positions(edge, L)), bits(ref))
