@@ -348,7 +348,7 @@ def format_probes(probes: dict) -> str:
             r["ms_per_sample"],
             r["us_per_particle"],
             _count(r["equivalent_collisions"]),
-            r["equivalent_collisions_per_particle"],
+            _finite(r["equivalent_collisions_per_particle"]),
             r.get("s_per_demo_run"),
             r.get("s_per_paper_run"),
         ]
@@ -389,6 +389,11 @@ def format_probes(probes: dict) -> str:
 
 def _count(x) -> Any:
     return "-" if x is None or not math.isfinite(x) else round(x)
+
+
+def _finite(x) -> Any:
+    """``x``, or "-" where it is unknown (no bare-loop rate measured at that N)."""
+    return "-" if x is None or not math.isfinite(x) else x
 
 
 def format_all(result: dict) -> str:
