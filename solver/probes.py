@@ -50,7 +50,7 @@ from typing import Any
 
 import numpy as np
 
-from solver.probe_base import Probe
+from solver.probe_base import Probe, sim_positions, sim_velocities
 from solver.probes_structure import STRUCTURE_DEFAULTS, ClusterProbe, FlowProbe, OrderProbe
 
 PROBE_NAMES = ("energy", "clusters", "rdf", "collision_counts", "snapshot", "velocity", "flow", "order")
@@ -87,8 +87,14 @@ PROBE_DEFAULTS: dict[str, dict[str, Any]] = {
 
 
 def _wrapped_positions(positions: np.ndarray, L: float) -> np.ndarray:
-    """Positions folded into [0, L) exactly (cKDTree(boxsize=L) rejects x == L from round-off)."""
-    x = np.mod(np.asarray(positions, dtype=np.float64), L)
+    """Positions folded into [0, L) exactly (cKDTree(boxsize=L) rejects x == L from round-off).
+
+    Positions strictly inside (0, L) already (a simulation's are) are their own remainders and are
+    returned as they are (``np.mod`` would give the same bits at ten times the cost of the check)."""
+    x = np.asarray(positions, dtype=np.float64)
+    if x.size and float(x.min()) > 0.0 and float(x.max()) < L:
+        return x
+    x = np.mod(x, L)
     x[x >= L] = 0.0
     return x
 
@@ -247,7 +253,7 @@ class PairCorrelationProbe(Probe):
         return counts.astype(np.float64) / self._ideal
 
     def sample(self, sim, k, tau):
-        return {"g": self.pair_correlation(sim.positions)}
+        return {"g": self.pair_correlation(sim_positions(sim))}
 
 
 class _IntervalCounts:
@@ -257,9 +263,11 @@ class _IntervalCounts:
         self.prev_counts = np.zeros(n, dtype=np.int64)
         self.prev_t = 0.0
 
-    def advance(self, sim) -> tuple[np.ndarray, float]:
-        """Counts since the previous sample ((N,) int64) and the interval length (s); moves on."""
-        counts = np.asarray(sim.collision_counts, dtype=np.int64)
+    def advance(self, sim, counts: np.ndarray | None = None) -> tuple[np.ndarray, float]:
+        """Counts since the previous sample ((N,) int64) and the interval length (s); moves on.
+        ``counts``: ``sim.collision_counts`` if the caller has it already (not read again)."""
+        if counts is None:
+            counts = np.asarray(sim.collision_counts, dtype=np.int64)
         delta = counts - self.prev_counts
         dt = float(sim.t) - self.prev_t
         self.prev_counts = counts.copy()
@@ -593,7 +601,7 @@ class SnapshotProbe(Probe):
         pending = np.isnan(self._tau)
         due = pending & (self._requested <= tau * tol)
         if np.any(due):
-            pos = _wrapped_positions(sim.positions, self.scene.box_length)
+            pos = _wrapped_positions(sim_positions(sim), self.scene.box_length)
             for i in np.flatnonzero(due):
                 if np.isfinite(self._start_t[i]):
                     c0, t0, tau0 = self._start_counts[i], self._start_t[i], self._start_tau[i]
@@ -612,7 +620,7 @@ class SnapshotProbe(Probe):
             self._start_counts[i] = counts
             self._start_t[i] = t
             self._start_tau[i] = tau
-        self._memory.advance(sim)
+        self._memory.advance(sim, counts)
         self._prev_tau = tau
         return {}
 
@@ -846,7 +854,7 @@ class VelocityProbe(Probe):
         return e * (e.size / total)
 
     def sample(self, sim, k, tau):
-        v = np.ascontiguousarray(sim.velocities, dtype=np.float64)
+        v = sim_velocities(sim)
         hist = np.zeros(self._nbin, dtype=np.int64)
         m2, m3, over = self._kernel(v, self._m, 1.0 / self.options["dc"], hist)
         n = v.shape[0]
