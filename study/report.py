@@ -184,6 +184,78 @@ def decay_exponent_section(results: dict, out: Path, counts: dict | None = None)
     return figures, lines
 
 
+FINITE_SIZE_FIGURE = "finite_size.png"
+
+
+def finite_size_section(results: dict, out: Path, figures: list) -> list[str]:
+    """Figure and Markdown of the analysis 'finite_size' (:class:`study.analysis.FiniteSize`; it runs
+    when the campaign's runs differ in N): the table of exponents, minimum local exponent and
+    steepening onset per N and r, and the trends with the box."""
+    from study import plots_finite_size
+
+    if "finite_size" not in results:
+        return []
+    fs = results["finite_size"]
+    plots.save(plots_finite_size.plot_finite_size(fs, PAPER["decay_exponent"]), out / FINITE_SIZE_FIGURE)
+    figures.append(
+        (
+            FINITE_SIZE_FIGURE,
+            "Finite size: (a) the local exponent of <E> for every N (colour) and r (line style), circles "
+            "at the steepening onset; (b) the exponent fitted in each window against L / lambda_c, with "
+            "jackknife errors, the paper's exponents (grey) and -d/2 = -1 (dotted); (c) the onset "
+            f"tau_steep against L / d with the fitted power law. Method: {fs.method()}.",
+        )
+    )
+    wins = fs.windows
+    head = " | ".join(f"exponent tau {lo:g}-{hi:g}" for lo, hi in wins)
+    lines = [
+        "## Exponent against system size",
+        "",
+        f"Method: {fs.method()}.",
+        "",
+        f"| r | N | L / d | L / lambda_c | seeds | {head} | -alpha_min (at tau) | tau_steep |",
+        "|---|---|---|---|---|" + "---|" * len(wins) + "---|---|",
+    ]
+    for case, d in sorted(
+        fs.per_case, key=lambda cd: (-float(cd[0]["restitution"]), int(cd[0]["n_particles"]))
+    ):
+        ex = " | ".join(
+            f"{format_value(float(d['window_exponent'][k]), '.3f')} +- "
+            f"{format_value(float(d['window_exponent_err'][k]), '.3f')}"
+            for k in range(len(wins))
+        )
+        ts, te = float(d["tau_steep"]), float(d["tau_steep_err"])
+        lines.append(
+            f"| {float(case['restitution']):g} | {int(case['n_particles'])} | {float(d['box_length']):.0f} | "
+            f"{format_value(float(d['box_over_lambda_c']))} | {int(d['n_seeds'])} | {ex} | "
+            f"{format_value(-float(d['alpha_min']), '.3f')} ({format_value(float(d['tau_alpha_min']))}) | "
+            + (f"{ts:.3g} +- {ts * te:.2g}" if np.isfinite(ts) and np.isfinite(te) else format_value(ts))
+            + " |"
+        )
+    lines += [
+        "",
+        "| r | tau_steep ~ L^z: z | " + " | ".join(f"d/L -> 0, tau {lo:g}-{hi:g}" for lo, hi in wins) + " |",
+    ]
+    lines.append("|---|---|" + "---|" * len(wins))
+    for (r, _nu), tr in sorted(fs.trends.items(), key=lambda kv: -kv[0][0]):
+        z = f"{format_value(tr['z'], '.2f')} +- {format_value(tr['z_err'], '.2f')}"
+        ext = " | ".join(
+            f"{format_value(e['exponent_inf'], '.3f')} +- {format_value(e['exponent_inf_err'], '.3f')}"
+            for e in tr["extrapolated"]
+        )
+        lines.append(f"| {r:g} | {z} | {ext} |")
+    lines += [
+        "",
+        "z: least squares of ln tau_steep against ln L weighted by the jackknife errors (z = 2: the onset "
+        "moves with the box as a length growing like tau^(1/2) would reach it). d/L -> 0: each window's "
+        "exponent extrapolated linearly in d/L (with two sizes, the line through them). The 2D "
+        "prediction of the coarsening regime is -d/2 = -1 (Brito & Ernst, EPL 43 (1998) 497; Nie, "
+        "Ben-Naim & Chen, PRL 89 (2002) 204301).",
+        "",
+    ]
+    return lines
+
+
 def _psi6_snapshot_figure(path: Path, title: str):
     """Disks coloured by |psi6| at the taus where both the snapshot probe (positions) and the order
     probe (``psi6_snapshot``) kept a field (same sample rule, so equal actual taus); disks with fewer
@@ -635,6 +707,7 @@ def report_campaign(directory) -> Path:
 
     decay_figures, decay_lines = decay_exponent_section(results, out, counts)
     figures += decay_figures
+    decay_lines += finite_size_section(results, out, figures)
     structure: list[str] = []  # beyond the paper (issue 11)
     structure += _flow_section(results, out, figures)
     structure += _cluster_structure_section(results, out, figures)

@@ -20,6 +20,7 @@ from study.analysis.cluster_sizes import ClusterSizes
 from study.analysis.clusters import ClusterGrowth
 from study.analysis.collision_counts import CollisionCountDistribution
 from study.analysis.decay import DecayExponent
+from study.analysis.finite_size import DEFAULT_WINDOWS, FiniteSize
 from study.analysis.flow import FlowEnergy
 from study.analysis.haff import HaffComparison
 from study.analysis.local_slopes import LocalExponent
@@ -81,6 +82,12 @@ ANALYSES: dict[str, Callable[[AnalysisOptions], Analysis]] = {
     "order": lambda o: BondOrder(),
     "tc_elastic": lambda o: TCElasticFraction(),
     "velocity": lambda o: VelocityDistribution(),
+    "finite_size": lambda o: FiniteSize(
+        windows=(o.decay_window,) + tuple(w for w in DEFAULT_WINDOWS if w != tuple(o.decay_window))
+        if o.decay_window
+        else DEFAULT_WINDOWS,
+        width=o.slope_width,
+    ),
 }
 
 
