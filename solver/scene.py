@@ -1,14 +1,28 @@
-"""Scene: one physical setup of a freely cooling granular gas of hard disks.
+"""Scene: one physical setup of a freely cooling granular gas of hard disks (2D) or spheres (3D).
 
-Physics and reduced units follow S. Luding, C. R. Physique 3 (2002) 153-161, Section 3.1:
+Physics and reduced units follow S. Luding, C. R. Physique 3 (2002) 153-161, Section 3.1, in 2D:
 
 * box side ``L = sqrt(N pi d^2 / (4 nu))`` (periodic square box);
 * Enskog collision rate ``t_E^-1 = 8 nu g(nu) vbar / (sqrt(pi) d)`` (Sec. 3.1, below Eq. (3)),
   with the contact value ``g(nu) = (1 - 7 nu / 16) / (1 - nu)^2``;
 * reduced time ``tau = (1 - r^2) t / (4 t_E(0))`` and Haff's law ``E(tau) = (1 + tau)^-2`` (Eq. (3)).
 
-For polydisperse scenes the packing fraction is ``sum(pi d_i^2 / 4) / L^2`` and the Enskog
-quantities use the mean diameter and mean mass (they are then only a reference scale).
+In 3D (``dimension = 3``, hard spheres in a periodic cubic box):
+
+* box side ``L = (N pi d^3 / (6 nu))^(1/3)``;
+* Enskog collision rate ``t_E^-1 = 24 nu g(nu) vbar / (sqrt(pi) d)`` with the Carnahan-Starling
+  contact value ``g(nu) = (1 - nu/2) / (1 - nu)^3`` (Carnahan & Starling, J. Chem. Phys. 51 (1969)
+  635; the Enskog frequency ``omega = 4 n d^2 g(nu) sqrt(pi T / m)``, Chapman & Cowling, *The
+  Mathematical Theory of Non-Uniform Gases*, 3rd ed. (1970), Sec. 16.3, with ``n = 6 nu / (pi d^3)``);
+* reduced time ``tau = (1 - r^2) t / (6 t_E(0))``, Haff's law the same ``E(tau) = (1 + tau)^-2``
+  (derivation: :meth:`Scene.tau_of`).
+
+In both, ``vbar = sqrt(T / m)`` is the thermal speed per degree of freedom, ``T = 2 K / (D N)``:
+``vbar = sqrt(K / (N m))`` in 2D (Luding's definition), ``sqrt(2 K / (3 N m))`` in 3D.
+
+For polydisperse scenes the packing fraction is ``sum(pi d_i^2 / 4) / L^2`` (3D:
+``sum(pi d_i^3 / 6) / L^3``) and the Enskog quantities use the mean diameter and mean mass (they
+are then only a reference scale).
 """
 
 from __future__ import annotations
@@ -22,6 +36,13 @@ import numpy as np
 
 #: Highest packing fraction the initialiser reaches (triangular lattice melted by elastic collisions).
 MAX_PACKING_FRACTION = 0.85
+#: ... in 3D (an fcc lattice with vacancies melted by elastic collisions, :mod:`solver.simulation`).
+#: The hard-sphere fluid freezes at nu = 0.494 (Hoover & Ree, J. Chem. Phys. 49 (1968) 3609): above
+#: it the melted state is metastable, so the limit is just above the freezing point (the dense end
+#: of equation-of-state checks, nu = 0.5).
+MAX_PACKING_FRACTION_3D = 0.50
+#: Dimensions a Scene may have: disks (2) or spheres (3).
+DIMENSIONS = (2, 3)
 #: Largest N accepted (the engine needs about 150 bytes per particle: 1e9 disks are 150 GB; its
 #: int32 indices allow at most 2^31 - 1).
 MAX_PARTICLES = 10**9
@@ -37,25 +58,55 @@ PHYSICAL_FIELDS = (
     "seed",
     "diameters",
     "masses",
+    "dimension",
 )
 
 
-def contact_value(nu: float) -> float:
-    """Pair correlation at contact ``g(nu) = (1 - 7 nu/16) / (1 - nu)^2`` (Luding 2002, Sec. 3.1)."""
+def contact_value(nu: float, dimension: int = 2) -> float:
+    """Pair correlation at contact g(nu).
+
+    2D: ``g(nu) = (1 - 7 nu/16) / (1 - nu)^2`` (Luding 2002, Sec. 3.1, Henderson's disk value).
+    3D: ``g(nu) = (1 - nu/2) / (1 - nu)^3``, the Carnahan-Starling contact value (N. F. Carnahan and
+    K. E. Starling, J. Chem. Phys. 51 (1969) 635: ``Z = 1 + 4 nu g(nu)`` is their equation of state).
+    """
+    _check_dimension(dimension)
+    if dimension == 3:
+        return (1.0 - 0.5 * nu) / (1.0 - nu) ** 3
     return (1.0 - 7.0 * nu / 16.0) / (1.0 - nu) ** 2
 
 
-def enskog_rate(nu: float, vbar: float, d: float) -> float:
-    """Enskog per-particle collision rate ``t_E^-1 = 8 nu g(nu) vbar / (sqrt(pi) d)`` in s^-1.
+def enskog_rate(nu: float, vbar: float, d: float, dimension: int = 2) -> float:
+    """Enskog per-particle collision rate t_E^-1 in s^-1; ``vbar = sqrt(T / m)``.
 
-    Luding 2002, Sec. 3.1 (text below Eq. (3)); ``vbar = sqrt(K / (N m))``.
+    2D: ``t_E^-1 = 8 nu g(nu) vbar / (sqrt(pi) d)`` (Luding 2002, Sec. 3.1, text below Eq. (3)),
+    ``vbar = sqrt(K / (N m))``.
+    3D: ``t_E^-1 = 24 nu g(nu) vbar / (sqrt(pi) d)``, ``vbar = sqrt(2 K / (3 N m))``. It is the
+    Enskog frequency ``omega = 4 n d^2 g sqrt(pi T / m)`` (Chapman & Cowling 1970, Sec. 16.3: the
+    Boltzmann rate ``n pi d^2 <|g|>`` with the mean relative speed ``<|g|> = 4 sqrt(T / (pi m))``,
+    times g) with the number density ``n = 6 nu / (pi d^3)``. (2D the same way: ``omega = 2 n d g
+    sqrt(pi T / m)``, ``n = 4 nu / (pi d^2)``.)
     """
+    _check_dimension(dimension)
+    if dimension == 3:
+        return 24.0 * nu * contact_value(nu, 3) * vbar / (math.sqrt(math.pi) * d)
     return 8.0 * nu * contact_value(nu) * vbar / (math.sqrt(math.pi) * d)
 
 
 def haff_energy(tau):
-    """Haff's law ``E(tau) = 1 / (1 + tau)^2`` (Luding 2002, Eq. (3))."""
+    """Haff's law ``E(tau) = 1 / (1 + tau)^2`` (Luding 2002, Eq. (3)); the same in 2D and 3D with
+    the tau of :meth:`Scene.tau_of`."""
     return 1.0 / (1.0 + np.asarray(tau, dtype=float)) ** 2
+
+
+def _check_dimension(dimension) -> None:
+    if (
+        isinstance(dimension, bool)
+        or not isinstance(dimension, (int, np.integer))
+        or dimension not in DIMENSIONS
+    ):
+        raise ValueError(
+            f"dimension = {dimension!r} is invalid: allowed the integer 2 (disks) or 3 (spheres)"
+        )
 
 
 def _bad(name: str, value: Any, allowed: str) -> ValueError:
@@ -69,9 +120,10 @@ class Scene:
     Parameters
     ----------
     n_particles : int
-        Number of disks N (>= 2).
+        Number of disks (spheres in 3D) N (>= 2).
     packing_fraction : float
-        Area fraction nu = sum(pi d_i^2/4) / L^2, 0 < nu <= 0.85.
+        Area fraction nu = sum(pi d_i^2/4) / L^2, 0 < nu <= 0.85; in 3D the volume fraction
+        nu = sum(pi d_i^3/6) / L^3, 0 < nu <= 0.5.
     restitution : float
         Normal coefficient of restitution r, 0 <= r <= 1 (Eq. (2)).
     tc : float
@@ -82,11 +134,15 @@ class Scene:
     mass : float
         Disk mass in kg (ignored when ``masses`` is given).
     vbar0 : float
-        Initial vbar = sqrt(K / (N m)) in m/s; velocities are rescaled to it exactly.
+        Initial vbar = sqrt(T / m) in m/s (sqrt(K / (N m)) in 2D, sqrt(2 K / (3 N m)) in 3D);
+        velocities are rescaled to it exactly.
     seed : int
         Seed of the random initial state (non-negative).
     diameters, masses : tuple of float, optional
         Per-particle diameters (m) and masses (kg), length N, for polydisperse / mixed-mass scenes.
+    dimension : int
+        2 (hard disks in a square box, the default) or 3 (hard spheres in a cubic box). Every other
+        field keeps its meaning in 3D.
     """
 
     n_particles: int
@@ -99,8 +155,14 @@ class Scene:
     seed: int = 0
     diameters: tuple | None = field(default=None)
     masses: tuple | None = field(default=None)
+    dimension: int = 2
 
     def __post_init__(self):
+        dim = self.dimension
+        if isinstance(dim, bool) or not isinstance(dim, (int, np.integer)) or dim not in DIMENSIONS:
+            raise _bad("dimension", dim, "the integer 2 (disks) or 3 (spheres)")
+        object.__setattr__(self, "dimension", int(dim))
+        max_nu = MAX_PACKING_FRACTION_3D if dim == 3 else MAX_PACKING_FRACTION
         n = self.n_particles
         if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or not (2 <= n <= MAX_PARTICLES):
             raise _bad("n_particles", n, f"an integer with 2 <= n_particles <= {MAX_PARTICLES:.0e}")
@@ -109,9 +171,9 @@ class Scene:
             (
                 "packing_fraction",
                 0.0,
-                MAX_PACKING_FRACTION,
+                max_nu,
                 True,
-                f"0 < packing_fraction <= {MAX_PACKING_FRACTION} (the initialiser's limit)",
+                f"0 < packing_fraction <= {max_nu} (the initialiser's limit in {dim}D)",
             ),
             ("restitution", 0.0, 1.0, False, "0 <= restitution <= 1"),
         ):
@@ -172,24 +234,46 @@ class Scene:
 
     @property
     def box_length(self) -> float:
-        """Box side L = sqrt(sum(pi d_i^2 / 4) / nu) in m (Luding 2002: L = 560 d for the paper)."""
+        """Box side in m: 2D ``L = sqrt(sum(pi d_i^2 / 4) / nu)`` (Luding 2002: L = 560 d for the
+        paper); 3D ``L = (sum(pi d_i^3 / 6) / nu)^(1/3)`` (the volume fraction's definition solved for
+        the cube's side)."""
         d = self.diameter_array()
+        if self.dimension == 3:
+            return (float(np.sum(math.pi * d * d * d / 6.0)) / self.packing_fraction) ** (1.0 / 3.0)
         return math.sqrt(float(np.sum(math.pi * d * d / 4.0)) / self.packing_fraction)
 
     @property
     def t_E0(self) -> float:
         """Initial Enskog time t_E(0) in s (inverse of :func:`enskog_rate` at vbar0)."""
+        if self.dimension == 3:
+            return 1.0 / enskog_rate(self.packing_fraction, self.vbar0, self.mean_diameter, 3)
         return 1.0 / enskog_rate(self.packing_fraction, self.vbar0, self.mean_diameter)
 
+    @property
+    def _tau_scale(self) -> float:
+        """``2 D t_E(0)``: 4 t_E(0) in 2D (Luding 2002, Sec. 3.1), 6 t_E(0) in 3D (:meth:`tau_of`)."""
+        return (6.0 if self.dimension == 3 else 4.0) * self.t_E0
+
     def tau_of(self, t):
-        """Reduced time tau = (1 - r^2) t / (4 t_E(0)) (Luding 2002, Sec. 3.1)."""
-        return (1.0 - self.restitution**2) * np.asarray(t, dtype=float) / (4.0 * self.t_E0)
+        """Reduced time ``tau = (1 - r^2) t / (2 D t_E(0))``: Luding's (1 - r^2) t / (4 t_E(0)) in 2D
+        (Sec. 3.1), (1 - r^2) t / (6 t_E(0)) in 3D.
+
+        Derivation (Haff's homogeneous cooling, equal masses m, dimension D): a collision with normal
+        relative velocity v_n loses ``dK = m12 (1 - r^2) v_n^2 / 2``, m12 = m / 2 (Eq. (1)-(2)).
+        Collisions sample v_n with the flux weight |v_n| exp(-m v_n^2 / (4 T)), so <v_n^2> = 4 T / m
+        and the mean loss is ``(1 - r^2) T``, in any D. There are ``N omega / 2`` pair collisions per
+        unit time (omega = 1 / t_E the per-particle rate, :func:`enskog_rate`), and the kinetic
+        energy is ``K = D N T / 2``, so ``dT/dt = -(1 - r^2) omega T / D``. With omega proportional
+        to sqrt(T), ``omega = omega_0 sqrt(T / T_0)``, this integrates to ``T / T_0 = (1 + tau)^-2``
+        with ``tau = (1 - r^2) omega_0 t / (2 D)`` (:func:`haff_energy`).
+        """
+        return (1.0 - self.restitution**2) * np.asarray(t, dtype=float) / self._tau_scale
 
     def t_of(self, tau):
         """Inverse of :meth:`tau_of`; raises for r = 1 where tau is identically 0."""
         if self.restitution == 1.0:
             raise ValueError("Scene.restitution = 1.0: the reduced time tau is undefined for elastic scenes")
-        return 4.0 * self.t_E0 * np.asarray(tau, dtype=float) / (1.0 - self.restitution**2)
+        return self._tau_scale * np.asarray(tau, dtype=float) / (1.0 - self.restitution**2)
 
     def to_dict(self) -> dict:
         """Physical parameters as a JSON-able dict (field name -> value), lists for arrays."""

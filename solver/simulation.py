@@ -72,6 +72,8 @@ class Simulation:
             cell_factor = max(1.0, 0.625 / math.sqrt(scene.packing_fraction))
         if not (isinstance(cell_factor, (int, float)) and cell_factor >= 1.0):
             raise ValueError(f"cell_factor = {cell_factor!r} is invalid: allowed a number >= 1 (or None)")
+        if scene.dimension != 2:
+            raise NotImplementedError("Simulation: dimension 3 needs the 3D engine (not built yet)")
         self.scene = scene
         self.bookkeeping = bk
         self.cell_factor = float(cell_factor)

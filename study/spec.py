@@ -17,8 +17,12 @@ Scene fields are checked by :class:`solver.Scene` itself when a run starts, so o
 (say ``packing_fraction = 0.95``) fails on its own and the rest of the campaign goes on;
 :attr:`CampaignSpec.invalid` lists such runs up front.
 
-Tau is the reduced time of Luding (2002), Sec. 3.1: ``tau = (1 - r^2) t / (4 t_E(0))``. It is
-undefined for elastic scenes (r = 1), which a campaign therefore refuses.
+Tau is the reduced time of Luding (2002), Sec. 3.1: ``tau = (1 - r^2) t / (4 t_E(0))`` (in 3D
+``(1 - r^2) t / (6 t_E(0))``, :meth:`solver.Scene.tau_of`). It is undefined for elastic scenes
+(r = 1), which a campaign therefore refuses.
+
+``dimension`` (2 or 3) is a Scene field like the others (grid-able, in [scene] or [[runs]]); it enters
+the run id only when it is not 2, so 2D runs keep the ids they had before scenes had a dimension.
 """
 
 from __future__ import annotations
@@ -47,7 +51,7 @@ else:  # pragma: no cover
 SCENE_FIELDS: tuple[str, ...] = tuple(f.name for f in fields(Scene))
 #: Per-run parameters: the Scene fields plus the equilibration length.
 RUN_PARAMETERS: tuple[str, ...] = SCENE_FIELDS + ("equilibrate",)
-_INT_PARAMETERS = frozenset({"n_particles", "seed"})
+_INT_PARAMETERS = frozenset({"n_particles", "seed", "dimension"})
 _ARRAY_PARAMETERS = frozenset({"diameters", "masses"})
 _SCENE_DEFAULTS = {f.name: f.default for f in fields(Scene) if f.name != "n_particles"}
 #: Default elastic collisions per particle before t = 0 (the paper: "several hundreds").
@@ -122,8 +126,12 @@ class RunSpec:
 
     def identity(self) -> dict:
         """What determines the run's result (hashed into :attr:`run_id`)."""
+        scene = self.scene_params
+        if scene.get("dimension", 2) == 2:
+            # 2D runs keep the ids they had before scenes had a dimension
+            scene = {k: v for k, v in scene.items() if k != "dimension"}
         return {
-            "scene": self.scene_params,
+            "scene": scene,
             "equilibrate": self.equilibrate,
             "sampling": {
                 "tau_min": self.sampling.tau_min,
@@ -567,7 +575,7 @@ def _axis(name: str, v: Any, path: str) -> list:
         if name not in _INT_PARAMETERS:
             raise SpecError(
                 f"{_where(path, where_key)}: {{start, count}} ranges are for integers "
-                "(n_particles, seed); give a list"
+                "(n_particles, seed, dimension); give a list"
             )
         _unknown(v, {"start", "count", "step"}, path, where_key + ".")
         start = _number(v, "start", path, where_key + ".", default=0, integer=True, minimum=0)
