@@ -1,4 +1,5 @@
-"""Numba kernels of the event-driven (ED) engine for hard disks in a periodic square box.
+"""Numba kernels of the event-driven (ED) engine for hard disks in a periodic square box, and for hard
+spheres in a periodic cube (``dimension = 3``).
 
 Physics
 -------
@@ -8,9 +9,10 @@ Eq. (1)-(2) of S. Luding, C. R. Physique 3 (2002) 153-161::
     v1' = v1 + dP/m1,  v2' = v2 - dP/m2,  dP = -m12 (1 + r) v_c^(n) n,   m12 = m1 m2/(m1 + m2)
 
 with n the unit vector from 2 to 1 and v_c^(n) the normal relative velocity (general masses and
-diameters). TC model (Luding & McNamara, Granular Matter 1 (1998) 113, paper Sec. 2.3): the collision is
-elastic (r = 1) when either partner's time since its own last collision is <= tc; both last-collision
-times are updated on every collision.
+diameters; in 3D n is the 3D contact normal, :func:`collide3`). TC model (Luding & McNamara,
+Granular Matter 1 (1998) 113, paper Sec. 2.3): the collision is elastic (r = 1) when either
+partner's time since its own last collision is <= tc; both last-collision times are updated on every
+collision.
 
 Algorithm (Lubachevsky, J. Comput. Phys. 94 (1991) 255, as in the paper's ref. [11])
 -------------------------------------------------------------------------------------
@@ -31,8 +33,20 @@ Algorithm (Lubachevsky, J. Comput. Phys. 94 (1991) 255, as in the paper's ref. [
 State layout (one row per particle and array, for cache locality)::
 
     P[i] = (x, y, vx, vy, tl, radius, inv_mass, t_last)      float64, 64 bytes
+    P[i] = (x, y, vx, vy, tl, radius, inv_mass, t_last, z, vz)   in 3D, 80 bytes
     Q[i] = (candidate time, crossing time)                   float64, 16 bytes
     I[i] = (cp, cpc, xk, cell, next, prev, spare, count)     int32, 32 bytes
+
+2D and 3D (hard spheres)
+------------------------
+One engine: the 3D rows are the 2D rows plus two columns (Z, VZ) at the end, so every column the
+dimension-free code reads (TL, RAD, IMASS, TLAST) is the same, and the event loop of
+:func:`make_advance`, the event tree, the cell lists, the TC model, collapse detection, the time-origin
+shift (:func:`synchronise`), :func:`build_cells` and :func:`predict_all` are written once. Only the
+geometry has a 3D sibling, chosen when ``make_advance(..., dimension=3)`` builds the loop (the 2D loop
+compiles exactly the 2D kernels): :func:`predict3` (27 neighbour cells, 9 after a crossing),
+:func:`move_to3`, :func:`collide3` (Eq. (1)-(2) with the 3D normal), :func:`cross3` (six faces),
+:func:`min_pair_gap3` and :func:`random_insertion3`. 3D cells are numbered ``(cz nc + cy) nc + cx``.
 
 Indices are int32 (N <= 1e9, at most 2^31 - 1 cells): half the memory traffic of int64, which is what
 limits the event rate once the state outgrows the L2 cache (N >~ 3e4); upcoming events are
@@ -58,6 +72,9 @@ from solver.jitconf import JIT
 # Columns of P (float64 row of 64 bytes per particle: the state)
 X, Y, VX, VY, TL, RAD, IMASS, TLAST = range(8)
 NCOL = 8
+#: 3D rows: the 2D columns plus z and vz (80 bytes)
+Z, VZ = 8, 9
+NCOL3 = 10
 # Columns of Q (float64): collision-candidate time, cell-crossing time
 CT, XT = range(2)
 NQ = 2
@@ -73,6 +90,7 @@ INDEX = np.int32
 
 # Cell-crossing directions stored in xk
 CROSS_XP, CROSS_XM, CROSS_YP, CROSS_YM, NO_EVENT = -1, -2, -3, -4, -5
+CROSS_ZP, CROSS_ZM = -6, -7  # 3D only
 
 # Integer statistics (stats array)
 S_COLL, S_CROSS, S_ELASTIC_TC, S_INVALID, S_SINCE_SYNC, S_BAD_PARTICLE = range(6)
@@ -310,9 +328,11 @@ def cell_remove(head, I, i):
 
 @njit(**JIT)
 def build_cells(P, I, nc, w, head):
-    """Assign every particle to its cell (positions must lie in [0, L))."""
+    """Assign every particle to its cell (positions must lie in [0, L)); 3D rows (NCOL3 columns) get
+    the 3D cell ``(cz nc + cy) nc + cx``."""
     head[:] = -1
     n = P.shape[0]
+    three = P.shape[1] >= NCOL3
     for i in range(n - 1, -1, -1):
         cx = int(P[i, X] / w)
         cy = int(P[i, Y] / w)
@@ -324,7 +344,11 @@ def build_cells(P, I, nc, w, head):
             cx = 0
         if cy < 0:
             cy = 0
-        cell_insert(head, I, i, cy * nc + cx)
+        if three:
+            cz = min(max(int(P[i, Z] / w), 0), nc - 1)
+            cell_insert(head, I, i, (cz * nc + cy) * nc + cx)
+        else:
+            cell_insert(head, I, i, cy * nc + cx)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -451,9 +475,14 @@ def predict(P, Q, I, i, t, kind, nc, w, L, head):
 
 @njit(**JIT)
 def predict_all(P, Q, I, t, nc, w, L, head, tk, ti, off, rank=None):
+    """Predict every particle's event (3D rows: :func:`predict3`) and build the event tree."""
     key = np.empty(P.shape[0])
+    three = P.shape[1] >= NCOL3
     for i in range(P.shape[0]):
-        key[i] = predict(P, Q, I, i, t, FULL, nc, w, L, head)
+        if three:
+            key[i] = predict3(P, Q, I, i, t, FULL, nc, w, L, head)
+        else:
+            key[i] = predict(P, Q, I, i, t, FULL, nc, w, L, head)
     tree_build(tk, ti, off, key, rank)
 
 
@@ -461,16 +490,21 @@ def predict_all(P, Q, I, t, nc, w, L, head, tk, ti, off, rank=None):
 def synchronise(P, Q, t, tk, ti, off, rank=None):
     """Advance every particle to time t and shift the time origin to t (all stored times -= t).
 
+    2D and 3D rows alike (3D: z moves too).
+
     The shift keeps the order of the event times (rounding is monotone) but can round two different
     times to the same number, a new tie that the tree would break by the old order rather than by
     the lower index; so the tree is rebuilt from its shifted leaves (O(N), once per >= 50 N events),
     and stays the function of the event times that a restored checkpoint rebuilds.
     """
     n = P.shape[0]
+    three = P.shape[1] >= NCOL3
     for i in range(n):
         dt = t - P[i, TL]
         P[i, X] += P[i, VX] * dt
         P[i, Y] += P[i, VY] * dt
+        if three:
+            P[i, Z] += P[i, VZ] * dt
         P[i, TL] = 0.0
         P[i, TLAST] -= t
         Q[i, CT] -= t
@@ -528,6 +562,302 @@ def image_shift(P, i, j, L):
     return sx, sy
 
 
+# ----------------------------------------------------------------------------------------------
+# 3D geometry: the siblings of predict, move_to, collide/image_shift and the cell crossing
+# ----------------------------------------------------------------------------------------------
+@njit(**JIT)
+def predict3(P, Q, I, i, t, kind, nc, w, L, head):
+    """:func:`predict` for spheres: the next crossing of one of the cell's six faces and the earliest
+    contact with a sphere of the 27 neighbour cells (after a crossing, ``kind``, only the 9 cells of
+    the newly neighbouring layer, if the stored candidate is still valid).
+
+    Contact of spheres i, k (sigma = r_i + r_k) at the smallest s >= 0 with
+    ``|dr + dv s| = sigma``: ``s = (-b - sqrt(b^2 - v^2 (dr^2 - sigma^2))) / v^2``, b = dr.dv < 0,
+    written as ``(dr^2 - sigma^2) / (-b + sqrt(...))`` (no cancellation), as in 2D.
+    """
+    c = I[i, CELL]
+    nc2 = nc * nc
+    cx = c % nc
+    cy = (c // nc) % nc
+    cz = c // nc2
+    dtl = t - P[i, TL]
+    xi = P[i, X] + P[i, VX] * dtl
+    yi = P[i, Y] + P[i, VY] * dtl
+    zi = P[i, Z] + P[i, VZ] * dtl
+    vxi = P[i, VX]
+    vyi = P[i, VY]
+    vzi = P[i, VZ]
+    # --- cell crossing
+    tx = math.inf
+    kx = NO_EVENT
+    if vxi > 0.0:
+        tx = ((cx + 1) * w - xi) / vxi
+        kx = CROSS_XP
+    elif vxi < 0.0:
+        tx = (cx * w - xi) / vxi
+        kx = CROSS_XM
+    if vyi > 0.0:
+        s = ((cy + 1) * w - yi) / vyi
+        if s < tx:
+            tx = s
+            kx = CROSS_YP
+    elif vyi < 0.0:
+        s = (cy * w - yi) / vyi
+        if s < tx:
+            tx = s
+            kx = CROSS_YM
+    if vzi > 0.0:
+        s = ((cz + 1) * w - zi) / vzi
+        if s < tx:
+            tx = s
+            kx = CROSS_ZP
+    elif vzi < 0.0:
+        s = (cz * w - zi) / vzi
+        if s < tx:
+            tx = s
+            kx = CROSS_ZM
+    if tx < 0.0:
+        tx = 0.0
+    Q[i, XT] = t + tx
+    I[i, XK] = kx
+    # --- cells to scan
+    x0 = cx - 1
+    x1 = cx + 1
+    y0 = cy - 1
+    y1 = cy + 1
+    z0 = cz - 1
+    z1 = cz + 1
+    best = math.inf
+    j = I[i, CP]
+    if kind != FULL and nc >= 4 and j >= 0 and I[j, CC] == I[i, CPC]:
+        best = Q[i, CT] - t
+        if kind == CROSS_XP:
+            x0 = x1
+        elif kind == CROSS_XM:
+            x1 = x0
+        elif kind == CROSS_YP:
+            y0 = y1
+        elif kind == CROSS_YM:
+            y1 = y0
+        elif kind == CROSS_ZP:
+            z0 = z1
+        else:
+            z1 = z0
+    else:
+        Q[i, CT] = math.inf
+        I[i, CP] = -1
+        I[i, CPC] = 0
+    ri = P[i, RAD]
+    bp = -1
+    bpc = 0
+    for nz in range(z0, z1 + 1):
+        sz = 0.0
+        mz = nz
+        if mz < 0:
+            mz += nc
+            sz = -L
+        elif mz >= nc:
+            mz -= nc
+            sz = L
+        for ny in range(y0, y1 + 1):
+            sy = 0.0
+            my = ny
+            if my < 0:
+                my += nc
+                sy = -L
+            elif my >= nc:
+                my -= nc
+                sy = L
+            row = (mz * nc + my) * nc
+            for nx in range(x0, x1 + 1):
+                sx = 0.0
+                mx = nx
+                if mx < 0:
+                    mx += nc
+                    sx = -L
+                elif mx >= nc:
+                    mx -= nc
+                    sx = L
+                k = head[row + mx]
+                while k >= 0:
+                    if k != i:
+                        dtk = t - P[k, TL]
+                        dx = P[k, X] + P[k, VX] * dtk + sx - xi
+                        dy = P[k, Y] + P[k, VY] * dtk + sy - yi
+                        dz = P[k, Z] + P[k, VZ] * dtk + sz - zi
+                        dvx = P[k, VX] - vxi
+                        dvy = P[k, VY] - vyi
+                        dvz = P[k, VZ] - vzi
+                        b = dx * dvx + dy * dvy + dz * dvz
+                        if b < 0.0:
+                            sig = ri + P[k, RAD]
+                            dist = dx * dx + dy * dy + dz * dz - sig * sig
+                            # contact time >= dist / (-2 b): reject far-future pairs before the sqrt
+                            if dist < -2.0 * b * best:
+                                v2 = dvx * dvx + dvy * dvy + dvz * dvz
+                                disc = b * b - v2 * dist
+                                if disc > 0.0:
+                                    if dist <= 0.0:
+                                        s = 0.0  # overlapping by rounding and approaching: collide now
+                                    else:
+                                        s = dist / (-b + math.sqrt(disc))
+                                    if s < best:
+                                        best = s
+                                        bp = k
+                                        bpc = I[k, CC]
+                    k = I[k, NXT]
+    if bp >= 0:
+        Q[i, CT] = t + best
+        I[i, CP] = bp
+        I[i, CPC] = bpc
+    return min(Q[i, CT], Q[i, XT])
+
+
+@njit(**JIT)
+def move_to3(P, i, t):
+    """:func:`move_to` for spheres."""
+    dt = t - P[i, TL]
+    P[i, X] += P[i, VX] * dt
+    P[i, Y] += P[i, VY] * dt
+    P[i, Z] += P[i, VZ] * dt
+    P[i, TL] = t
+
+
+@njit(**JIT)
+def collide3(P, i, j, r, L):
+    """Eq. (1)-(2) of Luding 2002 for spheres i, j at the collision time, with the 3D contact normal.
+
+    ``n = (r_i - r_j') / |r_i - r_j'|`` with j' the touching (nearest, :func:`image_shift`) image of
+    j; ``v_n = (v_i - v_j) . n < 0``; ``dP = -m12 (1 + r) v_n n``, ``m12 = m_i m_j / (m_i + m_j)``;
+    ``v_i += dP / m_i``, ``v_j -= dP / m_j``. The tangential velocities are unchanged (smooth spheres).
+    Returns (|dP|, sigma, dK) like :func:`collide`, ``dK = m12 (1 - r^2) v_n^2 / 2``.
+    """
+    dx = P[i, X] - P[j, X]
+    dy = P[i, Y] - P[j, Y]
+    dz = P[i, Z] - P[j, Z]
+    dx -= L * math.floor(dx / L + 0.5)
+    dy -= L * math.floor(dy / L + 0.5)
+    dz -= L * math.floor(dz / L + 0.5)
+    dist = math.sqrt(dx * dx + dy * dy + dz * dz)
+    nx = dx / dist
+    ny = dy / dist
+    nz = dz / dist
+    vn = (P[i, VX] - P[j, VX]) * nx + (P[i, VY] - P[j, VY]) * ny + (P[i, VZ] - P[j, VZ]) * nz
+    if vn >= 0.0:  # receding (possible only by rounding after a grazing prediction): nothing to do
+        return 0.0, dist, 0.0
+    mi = P[i, IMASS]
+    mj = P[j, IMASS]
+    m12 = 1.0 / (mi + mj)
+    dp = -m12 * (1.0 + r) * vn  # |dP| along n, > 0
+    P[i, VX] += dp * mi * nx
+    P[i, VY] += dp * mi * ny
+    P[i, VZ] += dp * mi * nz
+    P[j, VX] -= dp * mj * nx
+    P[j, VY] -= dp * mj * ny
+    P[j, VZ] -= dp * mj * nz
+    dK = 0.5 * m12 * (1.0 - r * r) * vn * vn
+    return dp, dist, dK
+
+
+@njit(**JIT)
+def cross3(P, I, head, i, kind, nc, w, L):
+    """Cell crossing of sphere i (already moved to the crossing time) through face ``kind``: the
+    coordinate is set onto the face (wrapped at the box's faces) and i moves to the next cell."""
+    c = I[i, CELL]
+    nc2 = nc * nc
+    cx = c % nc
+    cy = (c // nc) % nc
+    cz = c // nc2
+    if kind == CROSS_XP:
+        cx += 1
+        P[i, X] = cx * w
+        if cx >= nc:
+            cx = 0
+            P[i, X] = 0.0
+    elif kind == CROSS_XM:
+        P[i, X] = cx * w
+        cx -= 1
+        if cx < 0:
+            cx = nc - 1
+            P[i, X] = L
+    elif kind == CROSS_YP:
+        cy += 1
+        P[i, Y] = cy * w
+        if cy >= nc:
+            cy = 0
+            P[i, Y] = 0.0
+    elif kind == CROSS_YM:
+        P[i, Y] = cy * w
+        cy -= 1
+        if cy < 0:
+            cy = nc - 1
+            P[i, Y] = L
+    elif kind == CROSS_ZP:
+        cz += 1
+        P[i, Z] = cz * w
+        if cz >= nc:
+            cz = 0
+            P[i, Z] = 0.0
+    else:
+        P[i, Z] = cz * w
+        cz -= 1
+        if cz < 0:
+            cz = nc - 1
+            P[i, Z] = L
+    cell_remove(head, I, i)
+    cell_insert(head, I, i, (cz * nc + cy) * nc + cx)
+
+
+@njit(**JIT)
+def min_pair_gap3(P, I, nc, w, L, head):
+    """:func:`min_pair_gap` for spheres (27 neighbour cells)."""
+    gap = math.inf
+    n = P.shape[0]
+    for i in range(n):
+        c = I[i, CELL]
+        cx = c % nc
+        cy = (c // nc) % nc
+        cz = c // (nc * nc)
+        for oz in range(-1, 2):
+            mz = cz + oz
+            sz = 0.0
+            if mz < 0:
+                mz += nc
+                sz = -L
+            elif mz >= nc:
+                mz -= nc
+                sz = L
+            for oy in range(-1, 2):
+                my = cy + oy
+                sy = 0.0
+                if my < 0:
+                    my += nc
+                    sy = -L
+                elif my >= nc:
+                    my -= nc
+                    sy = L
+                for ox in range(-1, 2):
+                    mx = cx + ox
+                    sx = 0.0
+                    if mx < 0:
+                        mx += nc
+                        sx = -L
+                    elif mx >= nc:
+                        mx -= nc
+                        sx = L
+                    k = head[(mz * nc + my) * nc + mx]
+                    while k >= 0:
+                        if k != i:
+                            dx = P[k, X] + sx - P[i, X]
+                            dy = P[k, Y] + sy - P[i, Y]
+                            dz = P[k, Z] + sz - P[i, Z]
+                            g = math.sqrt(dx * dx + dy * dy + dz * dz) - (P[i, RAD] + P[k, RAD])
+                            if g < gap:
+                                gap = g
+                        k = I[k, NXT]
+    return gap
+
+
 #: Smallest N for which the event loop prefetches upcoming events (below it the state sits in the
 #: L2 cache and the prefetches only cost: 0.94x at N = 1e4, 1.0x at 3e4, 1.08x at 1e5, 1.17x at
 #: 1e6; interleaved A/B medians as ``benchmarks/bench_ab.py`` measures them, 2026-12-13).
@@ -579,6 +909,7 @@ def make_advance(
     detect_collapse: bool,
     lookahead: bool = False,
     profile: bool = False,
+    dimension: int = 2,
 ):
     """Build the event loop for one set of compile-time flags (memoised: a new closure is a new compile).
 
@@ -595,8 +926,16 @@ def make_advance(
         and counts per event type, tree update and prediction into ``prof`` (PR_* entries;
         ``benchmarks/profile_workload.py``). Results do not depend on it; without it ``prof`` is
         not touched and no counter is read.
+    dimension : 2 (disks) or 3 (spheres: rows of NCOL3 columns, 3D cells). The loop is the same; the
+        geometry kernels it calls are the 2D ones or their 3D siblings (:func:`predict3`,
+        :func:`move_to3`, :func:`collide3`, :func:`cross3`), fixed at compile time.
     """
+    if dimension not in (2, 3):
+        raise ValueError(f"make_advance: dimension = {dimension!r} is invalid: allowed 2 or 3")
     keep_last = use_tc or track_last
+    dim3 = dimension == 3
+    pred = predict3 if dim3 else predict
+    move = move_to3 if dim3 else move_to
 
     @njit(**JIT)
     def advance(
@@ -652,7 +991,7 @@ def make_advance(
                     stats[S_INVALID] += 1
                     if profile:
                         c1 = cycles()
-                    ev = predict(P, Q, I, i, t, FULL, nc, w, L, head)
+                    ev = pred(P, Q, I, i, t, FULL, nc, w, L, head)
                     if profile:
                         c2 = cycles()
                     w_up = tree_update(tk, ti, off, i, ev, la_up, rank)
@@ -670,15 +1009,18 @@ def make_advance(
                 fast = False
                 if detect_collapse:
                     fast = (t - P[i, TL] < rapid) or (t - P[j, TL] < rapid)
-                move_to(P, i, t)
-                move_to(P, j, t)
-                sx, sy = image_shift(P, i, j, L)
+                move(P, i, t)
+                move(P, j, t)
                 reff = r
                 if use_tc:
                     if t - P[i, TLAST] <= tc or t - P[j, TLAST] <= tc:
                         reff = 1.0
                         stats[S_ELASTIC_TC] += 1
-                dp, sig, dK = collide(P, i, j, reff, sx, sy)
+                if dim3:
+                    dp, sig, dK = collide3(P, i, j, reff, L)
+                else:
+                    sx, sy = image_shift(P, i, j, L)
+                    dp, sig, dK = collide(P, i, j, reff, sx, sy)
                 if keep_last:
                     P[i, TLAST] = t
                     P[j, TLAST] = t
@@ -690,7 +1032,7 @@ def make_advance(
                 stats[S_COLL] += 1
                 if profile:
                     c1 = cycles()
-                ev = predict(P, Q, I, i, t, FULL, nc, w, L, head)
+                ev = pred(P, Q, I, i, t, FULL, nc, w, L, head)
                 if profile:
                     c2 = cycles()
                 w_up = tree_update(tk, ti, off, i, ev, la_up, rank)
@@ -698,7 +1040,7 @@ def make_advance(
                     prefetch_event(P, Q, I, tk, off, w_up)
                 if profile:
                     c3 = cycles()
-                ev = predict(P, Q, I, j, t, FULL, nc, w, L, head)
+                ev = pred(P, Q, I, j, t, FULL, nc, w, L, head)
                 if profile:
                     c4 = cycles()
                 w_up = tree_update(tk, ti, off, j, ev, la_up, rank)
@@ -729,39 +1071,42 @@ def make_advance(
                     status = DONE
                     break
                 stats[S_CROSS] += 1
-                move_to(P, i, t)
-                c = I[i, CELL]
-                cx = c % nc
-                cy = c // nc
-                if kind == CROSS_XP:
-                    cx += 1
-                    P[i, X] = cx * w
-                    if cx >= nc:
-                        cx = 0
-                        P[i, X] = 0.0
-                elif kind == CROSS_XM:
-                    P[i, X] = cx * w
-                    cx -= 1
-                    if cx < 0:
-                        cx = nc - 1
-                        P[i, X] = L
-                elif kind == CROSS_YP:
-                    cy += 1
-                    P[i, Y] = cy * w
-                    if cy >= nc:
-                        cy = 0
-                        P[i, Y] = 0.0
+                move(P, i, t)
+                if dim3:
+                    cross3(P, I, head, i, kind, nc, w, L)
                 else:
-                    P[i, Y] = cy * w
-                    cy -= 1
-                    if cy < 0:
-                        cy = nc - 1
-                        P[i, Y] = L
-                cell_remove(head, I, i)
-                cell_insert(head, I, i, cy * nc + cx)
+                    c = I[i, CELL]
+                    cx = c % nc
+                    cy = c // nc
+                    if kind == CROSS_XP:
+                        cx += 1
+                        P[i, X] = cx * w
+                        if cx >= nc:
+                            cx = 0
+                            P[i, X] = 0.0
+                    elif kind == CROSS_XM:
+                        P[i, X] = cx * w
+                        cx -= 1
+                        if cx < 0:
+                            cx = nc - 1
+                            P[i, X] = L
+                    elif kind == CROSS_YP:
+                        cy += 1
+                        P[i, Y] = cy * w
+                        if cy >= nc:
+                            cy = 0
+                            P[i, Y] = 0.0
+                    else:
+                        P[i, Y] = cy * w
+                        cy -= 1
+                        if cy < 0:
+                            cy = nc - 1
+                            P[i, Y] = L
+                    cell_remove(head, I, i)
+                    cell_insert(head, I, i, cy * nc + cx)
                 if profile:
                     c1 = cycles()
-                ev = predict(P, Q, I, i, t, kind, nc, w, L, head)
+                ev = pred(P, Q, I, i, t, kind, nc, w, L, head)
                 if profile:
                     c2 = cycles()
                 w_up = tree_update(tk, ti, off, i, ev, la_up, rank)
@@ -828,6 +1173,61 @@ def random_insertion(cand, radius, L, nc, pos, head, nxt, placed, tries, max_tri
             pos[i, 0] = x
             pos[i, 1] = y
             c = cy * nc + cx
+            nxt[i] = head[c]
+            head[c] = i
+            placed += 1
+            tries = 0
+    return placed, tries
+
+
+@njit(**JIT)
+def random_insertion3(cand, radius, L, nc, pos, head, nxt, placed, tries, max_tries):
+    """:func:`random_insertion` for spheres: ``cand`` is (M, 3), cells ``(cz nc + cy) nc + cx``."""
+    n = radius.shape[0]
+    w = L / nc
+    m = cand.shape[0]
+    u = 0
+    while placed < n and u < m and tries < max_tries:
+        i = placed
+        x = cand[u, 0] * L
+        y = cand[u, 1] * L
+        z = cand[u, 2] * L
+        u += 1
+        tries += 1
+        cx = min(int(x / w), nc - 1)
+        cy = min(int(y / w), nc - 1)
+        cz = min(int(z / w), nc - 1)
+        ok = True
+        for oz in range(-1, 2):
+            mz = (cz + oz) % nc
+            for oy in range(-1, 2):
+                my = (cy + oy) % nc
+                for ox in range(-1, 2):
+                    mx = (cx + ox) % nc
+                    k = head[(mz * nc + my) * nc + mx]
+                    while k >= 0:
+                        dx = pos[k, 0] - x
+                        dy = pos[k, 1] - y
+                        dz = pos[k, 2] - z
+                        dx -= L * np.round(dx / L)
+                        dy -= L * np.round(dy / L)
+                        dz -= L * np.round(dz / L)
+                        s = radius[i] + radius[k]
+                        if dx * dx + dy * dy + dz * dz < s * s * (1.0 + 1e-9):
+                            ok = False
+                            break
+                        k = nxt[k]
+                    if not ok:
+                        break
+                if not ok:
+                    break
+            if not ok:
+                break
+        if ok:
+            pos[i, 0] = x
+            pos[i, 1] = y
+            pos[i, 2] = z
+            c = (cz * nc + cy) * nc + cx
             nxt[i] = head[c]
             head[c] = i
             placed += 1

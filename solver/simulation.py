@@ -1,8 +1,13 @@
 """Simulation: the thin Python API around the numba event loop of :mod:`solver.engine`.
 
 Initial state (docs/api.md): non-overlapping positions (random sequential insertion where it works,
-else a triangular lattice that elastic collisions melt), Maxwellian velocities with zero total momentum,
-rescaled so that vbar = sqrt(K / (N m)) equals ``scene.vbar0`` exactly (Luding 2002, Sec. 3.1).
+else a triangular lattice that elastic collisions melt; in 3D an fcc lattice with vacancies),
+Maxwellian velocities with zero total momentum, rescaled so that vbar = sqrt(K / (N m)) equals
+``scene.vbar0`` exactly (Luding 2002, Sec. 3.1; in 3D vbar = sqrt(2 K / (3 N m)) = sqrt(T / m)).
+
+The same class runs disks and spheres (``scene.dimension``): positions and velocities are (N, 2) or
+(N, 3); the state, the event loop, checkpoints, the re-sort and the equilibration are shared
+(:mod:`solver.engine`, "2D and 3D").
 """
 
 from __future__ import annotations
@@ -21,6 +26,9 @@ from solver.scene import Scene, enskog_rate
 BOOKKEEPING = frozenset({"counts", "last_collision", "virial"})
 #: Packing fraction up to which random insertion is tried before the lattice start.
 RSA_LIMIT = 0.40
+#: ... in 3D (random sequential insertion of spheres jams at nu = 0.385, Talbot et al., Colloids Surf.
+#: A 165 (2000) 287; near it the attempts per sphere grow fast): above it an fcc lattice.
+RSA_LIMIT_3D = 0.30
 #: From this N on the particle rows are re-sorted into the Morton order of their current cells at every
 #: periodic clock synchronisation (every 50 N events): in the cluster regime the order of the start
 #: decays and the event loop waits for memory. At N = 99856, r = 0.9, tau = 1000 of jobs/luding2002.toml
@@ -69,12 +77,15 @@ class Simulation:
         if unknown:
             raise ValueError(f"unknown bookkeeping {unknown}; allowed: {sorted(BOOKKEEPING)}")
         if cell_factor is None:
-            cell_factor = max(1.0, 0.625 / math.sqrt(scene.packing_fraction))
+            if scene.dimension == 3:
+                cell_factor = default_cell_factor_3d(scene.packing_fraction)
+            else:
+                cell_factor = max(1.0, 0.625 / math.sqrt(scene.packing_fraction))
         if not (isinstance(cell_factor, (int, float)) and cell_factor >= 1.0):
             raise ValueError(f"cell_factor = {cell_factor!r} is invalid: allowed a number >= 1 (or None)")
-        if scene.dimension != 2:
-            raise NotImplementedError("Simulation: dimension 3 needs the 3D engine (not built yet)")
         self.scene = scene
+        #: 2 (disks) or 3 (spheres)
+        self.dimension = dim = scene.dimension
         self.bookkeeping = bk
         self.cell_factor = float(cell_factor)
         n = scene.n_particles
@@ -88,10 +99,10 @@ class Simulation:
                 "(use more particles or a lower packing fraction)"
             )
         self.nc = max(1, int(L / (dmax * self.cell_factor)))
-        if self.nc * self.nc > np.iinfo(E.INDEX).max:  # cell indices are E.INDEX
+        if self.nc**dim > np.iinfo(E.INDEX).max:  # cell indices are E.INDEX
             raise ValueError(
                 f"cell_factor = {self.cell_factor!r} with n_particles = {n} at packing_fraction = "
-                f"{scene.packing_fraction!r} gives {self.nc}^2 cells: allowed at most 2^31 - 1 cells "
+                f"{scene.packing_fraction!r} gives {self.nc}^{dim} cells: allowed at most 2^31 - 1 cells "
                 "(use a larger cell_factor)"
             )
         self.w = L / self.nc
@@ -111,12 +122,16 @@ class Simulation:
         rng = np.random.default_rng(scene.seed)
         pos = _initial_positions(scene, radius, L, rng)
         inv_mass = 1.0 / scene.mass_array()
-        vel = rng.normal(size=(n, 2))
+        vel = rng.normal(size=(n, dim))
         m = 1.0 / inv_mass
         vel -= (m[:, None] * vel).sum(axis=0) / m.sum()
-        P = np.empty((n, E.NCOL))
-        P[:, E.X : E.Y + 1] = pos
-        P[:, E.VX : E.VY + 1] = vel
+        P = np.empty((n, E.NCOL3 if dim == 3 else E.NCOL))
+        if dim == 3:
+            P[:, self._POS3] = pos
+            P[:, self._VEL3] = vel
+        else:
+            P[:, E.X : E.Y + 1] = pos
+            P[:, E.VX : E.VY + 1] = vel
         P[:, E.TL] = 0.0
         P[:, E.RAD] = radius
         P[:, E.IMASS] = inv_mass
@@ -134,11 +149,15 @@ class Simulation:
         self._sort_and_rebuild()
         self.K0 = self.kinetic_energy()
 
+    #: columns of P holding the 3D position and velocity
+    _POS3 = [E.X, E.Y, E.Z]
+    _VEL3 = [E.VX, E.VY, E.VZ]
+
     # ---- set-up -------------------------------------------------------------------------
     def _allocate_events(self):
         n = self.scene.n_particles
         # E.INDEX (int32) indices: half the memory traffic of int64 (1.2x faster at N = 1e5)
-        self.head = np.empty(self.nc * self.nc, dtype=E.INDEX)  # first particle of each cell
+        self.head = np.empty(self.nc**self.dimension, dtype=E.INDEX)  # first particle of each cell
         self.Q = np.empty((n, E.NQ))  # collision-candidate and cell-crossing times
         self.I = np.zeros((n, E.NI), dtype=E.INDEX)  # events, cell lists, collision counters
         self._allocate_tree()
@@ -153,6 +172,12 @@ class Simulation:
     def _rescale_to_vbar0(self):
         P = self._in_rank_order(self.P)
         m = 1.0 / P[:, E.IMASS]
+        if self.dimension == 3:
+            # K = (3/2) N m vbar0^2: vbar = sqrt(2 K / (3 N m)) = vbar0
+            K = 0.5 * float(np.sum(m * (P[:, E.VX] ** 2 + P[:, E.VY] ** 2 + P[:, E.VZ] ** 2)))
+            target = 1.5 * self.scene.n_particles * self.scene.mean_mass * self.scene.vbar0**2
+            self.P[:, self._VEL3] *= math.sqrt(target / K)
+            return
         K = 0.5 * float(np.sum(m * (P[:, E.VX] ** 2 + P[:, E.VY] ** 2)))
         target = self.scene.n_particles * self.scene.mean_mass * self.scene.vbar0**2
         self.P[:, E.VX : E.VY + 1] *= math.sqrt(target / K)
@@ -167,12 +192,18 @@ class Simulation:
         P = self.P
         P[:, E.X] %= self.L
         P[:, E.Y] %= self.L
+        if self.dimension == 3:
+            P[:, E.Z] %= self.L
         if order is None:
             cx = np.minimum((P[:, E.X] / self.w).astype(np.int64), self.nc - 1)
             cy = np.minimum((P[:, E.Y] / self.w).astype(np.int64), self.nc - 1)
             # within a cell by rank: the order the rows would have had without re-sorting
             rank = getattr(self, "rank", None)
-            key = _morton(cx, cy)
+            if self.dimension == 3:
+                cz = np.minimum((P[:, E.Z] / self.w).astype(np.int64), self.nc - 1)
+                key = _morton3(cx, cy, cz)
+            else:
+                key = _morton(cx, cy)
             order = np.argsort(key, kind="stable") if rank is None else np.lexsort((rank, key))
         self.P = np.ascontiguousarray(P[order])
         self.ids = self.ids[order]
@@ -217,7 +248,11 @@ class Simulation:
     def _resort_rows(self):
         """Rows into the Morton order of the particles' current cells (ties: the present order)."""
         c = self.I[:, E.CELL].astype(np.int64)
-        key = _morton(c % self.nc, c // self.nc)
+        if self.dimension == 3:
+            nc = self.nc
+            key = _morton3(c % nc, (c // nc) % nc, c // (nc * nc))
+        else:
+            key = _morton(c % self.nc, c // self.nc)
         self._permute_rows(np.argsort(key, kind="stable"))
 
     @property
@@ -252,6 +287,10 @@ class Simulation:
         track_last = bool(self.tc > 0.0 and self.r < 1.0) or "last_collision" in self.bookkeeping
         track_virial = "virial" in self.bookkeeping
         detect = bool(r < 1.0)
+        if self.dimension == 3:
+            return E.make_advance(
+                use_tc, track_last, track_virial, detect, self.lookahead > 0, self._profile, dimension=3
+            )
         return E.make_advance(use_tc, track_last, track_virial, detect, self.lookahead > 0, self._profile)
 
     def _run(self, t_stop_abs, r, tc, max_collisions=None, on_sync=None):
@@ -343,7 +382,7 @@ class Simulation:
             )
         target = int(round(c * self.scene.n_particles / 2.0))
         done = 0
-        rate = enskog_rate(self.scene.packing_fraction, self.vbar, self.scene.mean_diameter)
+        rate = enskog_rate(self.scene.packing_fraction, self.vbar, self.scene.mean_diameter, self.dimension)
         while done < target:
             # time chunks of about the expected duration, capped by the collision budget
             t_chunk = 2.0 * max(target - done, 1) * 2.0 / (self.scene.n_particles * rate)
@@ -385,25 +424,33 @@ class Simulation:
         return self._run(math.inf, self.r, self.tc, max_collisions=int(n))
 
     def set_state(self, positions, velocities) -> None:
-        """Replace positions (N, 2; m) and velocities (N, 2; m/s) at the current time and re-predict.
+        """Replace positions (N, D; m) and velocities (N, D; m/s) at the current time and re-predict
+        (D = ``scene.dimension``).
 
         For special initial conditions (touching disks, particles on cell borders, symmetric lattices).
         Overlapping disks (beyond 1e-12 of a diameter) are refused. Counters and K0 are kept.
         """
         n = self.scene.n_particles
+        dim = self.dimension
         pos = np.array(positions, dtype=float)
         vel = np.array(velocities, dtype=float)
         for name, a in (("positions", pos), ("velocities", vel)):
-            if a.shape != (n, 2) or not np.all(np.isfinite(a)):
-                raise ValueError(f"set_state: {name} must be a finite ({n}, 2) array, got shape {a.shape}")
+            if a.shape != (n, dim) or not np.all(np.isfinite(a)):
+                raise ValueError(
+                    f"set_state: {name} must be a finite ({n}, {dim}) array, got shape {a.shape}"
+                    + ("" if np.all(np.isfinite(a)) else " with non-finite values")
+                )
         rows = np.argsort(self.ids)  # row of each particle id
         self.P[rows, E.X] = pos[:, 0] % self.L
         self.P[rows, E.Y] = pos[:, 1] % self.L
         self.P[rows, E.VX] = vel[:, 0]
         self.P[rows, E.VY] = vel[:, 1]
+        if dim == 3:
+            self.P[rows, E.Z] = pos[:, 2] % self.L
+            self.P[rows, E.VZ] = vel[:, 2]
         self.P[:, E.TL] = 0.0
         E.build_cells(self.P, self.I, self.nc, self.w, self.head)
-        gap = float(E.min_pair_gap(self.P, self.I, self.nc, self.w, self.L, self.head))
+        gap = float(self._min_pair_gap())
         if gap < -1e-12 * self.scene.diameter:
             raise ValueError(f"set_state: positions overlap by {-gap / self.scene.diameter:.3g} diameters")
         self._rebuild()
@@ -452,15 +499,19 @@ class Simulation:
 
     @property
     def positions(self) -> np.ndarray:
-        """(N, 2) positions (m) at time t, wrapped into [0, L).
+        """(N, D) positions (m) at time t, wrapped into [0, L) (D = 2, or 3 for spheres).
 
         Every particle is at time t here: each event-loop call ends by synchronising all clocks."""
+        if self.dimension == 3:
+            return self._external(self.P[:, self._POS3] % self.L)
         pos = self.P[:, E.X : E.Y + 1] % self.L
         return self._external(pos)
 
     @property
     def velocities(self) -> np.ndarray:
-        """(N, 2) velocities (m/s)."""
+        """(N, D) velocities (m/s)."""
+        if self.dimension == 3:
+            return self._external(self.P[:, self._VEL3])
         return self._external(self.P[:, E.VX : E.VY + 1].copy())
 
     @property
@@ -497,6 +548,8 @@ class Simulation:
     def kinetic_energy(self) -> float:
         """K = sum m v^2 / 2 (J)."""
         P = self._in_rank_order(self.P)
+        if self.dimension == 3:
+            return 0.5 * float(np.sum((P[:, E.VX] ** 2 + P[:, E.VY] ** 2 + P[:, E.VZ] ** 2) / P[:, E.IMASS]))
         return 0.5 * float(np.sum((P[:, E.VX] ** 2 + P[:, E.VY] ** 2) / P[:, E.IMASS]))
 
     def energy(self) -> float:
@@ -505,17 +558,29 @@ class Simulation:
 
     @property
     def vbar(self) -> float:
-        """vbar = sqrt(K / (N m)) (m/s), m the mean mass."""
+        """vbar = sqrt(T / m) (m/s), m the mean mass: sqrt(K / (N m)) in 2D, sqrt(2 K / (3 N m)) in 3D."""
+        if self.dimension == 3:
+            return math.sqrt(
+                2.0 * self.kinetic_energy() / (3.0 * self.scene.n_particles * self.scene.mean_mass)
+            )
         return math.sqrt(self.kinetic_energy() / (self.scene.n_particles * self.scene.mean_mass))
 
     def momentum(self) -> np.ndarray:
+        """Total momentum ((D,) kg m/s)."""
         P = self._in_rank_order(self.P)
+        if self.dimension == 3:
+            return np.array([np.sum(P[:, c] / P[:, E.IMASS]) for c in self._VEL3])
         return np.array([np.sum(P[:, E.VX] / P[:, E.IMASS]), np.sum(P[:, E.VY] / P[:, E.IMASS])])
 
+    def _min_pair_gap(self) -> float:
+        if self.dimension == 3:
+            return E.min_pair_gap3(self.P, self.I, self.nc, self.w, self.L, self.head)
+        return E.min_pair_gap(self.P, self.I, self.nc, self.w, self.L, self.head)
+
     def min_gap(self) -> float:
-        """Smallest surface gap between neighbouring disks (m); negative is an overlap."""
+        """Smallest surface gap between neighbouring disks (spheres) (m); negative is an overlap."""
         E.synchronise(self.P, self.Q, 0.0, self.tk, self.ti, self.toff, self._rank_arg)
-        return float(E.min_pair_gap(self.P, self.I, self.nc, self.w, self.L, self.head))
+        return float(self._min_pair_gap())
 
     # ---- checkpoint ---------------------------------------------------------------------
     _ARRAYS = ("P", "Q", "I", "ids", "ccount0", "streak", "stats", "fstats", "head", "rank")
@@ -607,9 +672,28 @@ def _morton(cx, cy):
     return key
 
 
+def _morton3(cx, cy, cz):
+    """Interleave the bits of three non-negative integer arrays (3D Z-order key; cells < 2^21 a side)."""
+    key = np.zeros_like(cx)
+    for b in range(21):
+        key |= ((cx >> b) & 1) << (3 * b)
+        key |= ((cy >> b) & 1) << (3 * b + 1)
+        key |= ((cz >> b) & 1) << (3 * b + 2)
+    return key
+
+
+def default_cell_factor_3d(nu: float) -> float:
+    """Default 3D cell side in largest diameters (speed only; ``python -m solver.bench --dimension 3
+    --cell-factor``): 1 (the smallest allowed) at nu >= 0.25, larger in dilute gases."""
+    return max(1.0, (0.25 / nu) ** (1.0 / 3.0))
+
+
 def _initial_positions(scene: Scene, radius, L, rng):
-    """Non-overlapping positions: random insertion up to RSA_LIMIT, else a triangular lattice."""
+    """Non-overlapping positions: random insertion up to RSA_LIMIT, else a triangular lattice
+    (3D: up to RSA_LIMIT_3D, else an fcc lattice, :func:`_lattice_positions3`)."""
     n = scene.n_particles
+    if scene.dimension == 3:
+        return _initial_positions3(scene, radius, L, rng)
     if scene.packing_fraction <= RSA_LIMIT:
         order = np.argsort(-radius, kind="stable")  # largest first
         rad_sorted = radius[order]
@@ -656,4 +740,69 @@ def _lattice_positions(scene: Scene, radius, L, rng):
     j, i = np.divmod(np.arange(nrow * ncol), ncol)
     sites = np.stack([(i + 0.5 * (j % 2) + 0.25) * a, (j + 0.5) * h], axis=1) % L
     pick = np.sort(rng.choice(nrow * ncol, size=n, replace=False))
+    return sites[rng.permutation(pick)]
+
+
+def _initial_positions3(scene: Scene, radius, L, rng):
+    """Random sequential insertion of spheres (largest first) up to RSA_LIMIT_3D, else an fcc lattice."""
+    n = scene.n_particles
+    if scene.packing_fraction <= RSA_LIMIT_3D:
+        order = np.argsort(-radius, kind="stable")  # largest first
+        rad_sorted = radius[order]
+        dmax = 2.0 * float(radius.max())
+        nc = max(1, int(L / dmax))
+        pos = np.zeros((n, 3))
+        head = -np.ones(nc**3, dtype=np.int64)
+        nxt = -np.ones(n, dtype=np.int64)
+        placed, tries = 0, 0
+        max_tries = 20000
+        while placed < n and tries < max_tries:
+            cand = rng.random((max(1024, 2 * (n - placed)), 3))
+            placed, tries = E.random_insertion3(
+                cand, rad_sorted, L, nc, pos, head, nxt, placed, tries, max_tries
+            )
+        if placed == n:
+            out = np.empty_like(pos)
+            out[order] = pos
+            return out
+    return _lattice_positions3(scene, radius, L, rng)
+
+
+#: Cubic lattices of the dense 3D start: name -> (sites of the cubic unit cell in cell units, nearest
+#: neighbour distance in cell sides). fcc is the densest (nu = 0.7405 when full); sc and bcc serve N
+#: for which m^3 or 2 m^3 sites fit N more closely than 4 m^3.
+_CUBIC_LATTICES = {
+    "fcc": (np.array([[0, 0, 0], [0.5, 0.5, 0], [0.5, 0, 0.5], [0, 0.5, 0.5]]), math.sqrt(0.5)),
+    "bcc": (np.array([[0, 0, 0], [0.5, 0.5, 0.5]]), math.sqrt(0.75)),
+    "sc": (np.array([[0.0, 0.0, 0.0]]), 1.0),
+}
+
+
+def _lattice_positions3(scene: Scene, radius, L, rng):
+    """Dense 3D start: N random sites of the cubic lattice (fcc, or bcc / sc when they fit N better)
+    with m unit cells a side of the box, the one of largest nearest-neighbour distance; the vacancies
+    and the elastic collisions of the equilibration melt it (below the freezing point nu = 0.494)."""
+    n = scene.n_particles
+    dmax = 2.0 * float(radius.max())
+    best = None
+    for name, (basis, nn) in _CUBIC_LATTICES.items():
+        m = 1
+        while len(basis) * m**3 < n:
+            m += 1
+        gap = nn * L / m
+        if best is None or gap > best[0]:
+            best = (gap, name, m)
+    gap, name, m = best
+    if gap < dmax * (1.0 + 1e-9):
+        raise ValueError(
+            f"Scene.packing_fraction = {scene.packing_fraction!r} cannot be initialised for "
+            f"n_particles = {n} in 3D: the best cubic lattice ({name}, {m}^3 cells) has spacing "
+            f"{gap / dmax:.4f} largest diameters (< 1); allowed a lower packing fraction or another "
+            "n_particles (4 m^3 fills an fcc lattice)"
+        )
+    basis = _CUBIC_LATTICES[name][0]
+    a = L / m
+    g = np.stack(np.meshgrid(np.arange(m), np.arange(m), np.arange(m), indexing="ij"), axis=-1).reshape(-1, 3)
+    sites = ((g[:, None, :] + basis[None, :, :] + 0.25).reshape(-1, 3) * a) % L
+    pick = np.sort(rng.choice(len(sites), size=n, replace=False))
     return sites[rng.permutation(pick)]
