@@ -1,5 +1,7 @@
 """Engine benchmark: ``python -m solver.bench --n 10000 --packing-fraction 0.25 --collisions 2000000 --json``.
 
+``--dimension 3`` benchmarks hard spheres (packing fraction = volume fraction) with the same loop.
+
 Set-up (initial state), the first call of the event loop (numba compile, or loading it from the
 on-disk cache) and the timed event loop are reported apart. The event rate counts pair collisions per
 second of the event loop only (cell crossings and invalidated events are the engine's own overhead);
@@ -32,6 +34,7 @@ def run(
     bookkeeping=(),
     repeat: int = 1,
     row_order: str = "morton",
+    dimension: int = 2,
 ) -> dict:
     """Run the benchmark and return the record (see module docstring).
 
@@ -43,7 +46,10 @@ def run(
     if row_order not in ROW_ORDERS:
         raise ValueError(f"row_order {row_order!r}: must be one of {', '.join(ROW_ORDERS)}")
     t = time.perf_counter()
-    scene = Scene(n_particles=n, packing_fraction=packing_fraction, restitution=restitution, tc=tc, seed=seed)
+    kw = {"dimension": dimension} if dimension != 2 else {}
+    scene = Scene(
+        n_particles=n, packing_fraction=packing_fraction, restitution=restitution, tc=tc, seed=seed, **kw
+    )
     sim = Simulation(scene, bookkeeping=frozenset(bookkeeping), cell_factor=cell_factor)
     if row_order == "random":
         sim._sort_and_rebuild(order=np.random.default_rng(seed).permutation(n))
@@ -67,6 +73,7 @@ def run(
     wall = float(np.median(walls))
     cpu = float(np.median(cpus))
     rec = dict(
+        dimension=dimension,
         n_particles=n,
         packing_fraction=packing_fraction,
         restitution=restitution,
@@ -101,7 +108,8 @@ def sim_state_bytes(sim) -> int:
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m solver.bench", description=__doc__.splitlines()[0])
-    p.add_argument("--n", type=int, default=10_000, help="number of disks")
+    p.add_argument("--n", type=int, default=10_000, help="number of disks (spheres)")
+    p.add_argument("--dimension", type=int, choices=(2, 3), default=2, help="2: disks, 3: spheres")
     p.add_argument("--packing-fraction", type=float, default=0.25)
     p.add_argument("--collisions", type=int, default=2_000_000, help="timed pair collisions")
     p.add_argument("--restitution", type=float, default=1.0)
@@ -135,6 +143,7 @@ def main(argv=None) -> int:
             bk,
             a.repeat,
             a.row_order,
+            a.dimension,
         )
     except ValueError as e:
         print(f"solver.bench: {e}", file=sys.stderr)

@@ -650,6 +650,13 @@ class Simulation:
             if k in self._DTYPES:
                 a = a.astype(self._DTYPES[k])
             setattr(self, k, np.ascontiguousarray(a))
+        ncol = E.NCOL3 if self.dimension == 3 else E.NCOL
+        if self.P.shape != (self.scene.n_particles, ncol) or self.head.shape != (self.nc**self.dimension,):
+            raise ValueError(
+                f"checkpoint state of shape P {self.P.shape}, head {self.head.shape} does not fit its "
+                f"scene (dimension {self.dimension}, n_particles {self.scene.n_particles}, "
+                f"{self.nc}^{self.dimension} cells)"
+            )
         self._ranked = not np.array_equal(self.rank, np.arange(self.scene.n_particles))
         # the tree is a function of the event times alone (E.tree_update), so rebuilding it gives the
         # uninterrupted run's tree exactly
@@ -769,8 +776,8 @@ def _initial_positions3(scene: Scene, radius, L, rng):
 
 
 #: Cubic lattices of the dense 3D start: name -> (sites of the cubic unit cell in cell units, nearest
-#: neighbour distance in cell sides). fcc is the densest (nu = 0.7405 when full); sc and bcc serve N
-#: for which m^3 or 2 m^3 sites fit N more closely than 4 m^3.
+#: neighbour distance in cell sides). fcc is the densest (nu = 0.7405 when full) and the one used but for
+#: small N, where bcc or sc may hold N spheres when fcc cannot.
 _CUBIC_LATTICES = {
     "fcc": (np.array([[0, 0, 0], [0.5, 0.5, 0], [0.5, 0, 0.5], [0, 0.5, 0.5]]), math.sqrt(0.5)),
     "bcc": (np.array([[0, 0, 0], [0.5, 0.5, 0.5]]), math.sqrt(0.75)),
@@ -779,26 +786,31 @@ _CUBIC_LATTICES = {
 
 
 def _lattice_positions3(scene: Scene, radius, L, rng):
-    """Dense 3D start: N random sites of the cubic lattice (fcc, or bcc / sc when they fit N better)
-    with m unit cells a side of the box, the one of largest nearest-neighbour distance; the vacancies
-    and the elastic collisions of the equilibration melt it (below the freezing point nu = 0.494)."""
+    """Dense 3D start: N random sites of an fcc lattice of m^3 cubic cells filling the box, with the
+    largest m whose nearest-neighbour distance ``L / (m sqrt 2)`` still holds the largest diameter.
+
+    The most sites means the most vacancies (30 % for N = 2048 at nu = 0.5), which melt the lattice
+    in the elastic collisions of the equilibration. At nu = 0.5 the structure factor at the (111)
+    peak, N for the lattice and about 1 for a fluid, was 1100 for N = 2048 spheres on a full fcc
+    lattice of 2048 sites after 200 collisions per sphere (a superheated crystal, the fluid freezes at
+    0.494), and 1.4 after 100 on the 2916 sites chosen here (N = 10^4: 24 after 100); the test is
+    ``tests/unit/test_engine3d.py``. (bcc or sc when they hold more sites, for small N.)
+    """
     n = scene.n_particles
     dmax = 2.0 * float(radius.max())
     best = None
     for name, (basis, nn) in _CUBIC_LATTICES.items():
-        m = 1
-        while len(basis) * m**3 < n:
-            m += 1
-        gap = nn * L / m
-        if best is None or gap > best[0]:
-            best = (gap, name, m)
-    gap, name, m = best
-    if gap < dmax * (1.0 + 1e-9):
+        m = max(1, int(nn * L / (dmax * (1.0 + 1e-9))))
+        sites = len(basis) * m**3
+        if best is None or sites > best[0]:
+            best = (sites, name, m)
+    sites, name, m = best
+    if sites < n:
         raise ValueError(
             f"Scene.packing_fraction = {scene.packing_fraction!r} cannot be initialised for "
-            f"n_particles = {n} in 3D: the best cubic lattice ({name}, {m}^3 cells) has spacing "
-            f"{gap / dmax:.4f} largest diameters (< 1); allowed a lower packing fraction or another "
-            "n_particles (4 m^3 fills an fcc lattice)"
+            f"n_particles = {n} in 3D: the densest cubic lattice that holds the largest diameter in "
+            f"this box ({name}, {m}^3 cells) has {sites} sites; allowed a lower packing fraction or "
+            "more particles"
         )
     basis = _CUBIC_LATTICES[name][0]
     a = L / m
