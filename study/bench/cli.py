@@ -30,9 +30,15 @@ RESULT_FILES = ("bench.json", "tables.md", "pareto.png")
 
 
 def run_bench(
-    mode: str = "quick", sections=SECTIONS, out: Path | None = None, log: Log | None = None
+    mode: str = "quick",
+    sections=SECTIONS,
+    out: Path | None = None,
+    log: Log | None = None,
+    dimension: int = 2,
 ) -> dict:
-    """Run the benchmark sections of ``mode`` and return the result document (JSON-able)."""
+    """Run the benchmark sections of ``mode`` and return the result document (JSON-able).
+
+    ``dimension = 3`` runs the speed section with hard spheres; the other sections are 2D."""
     cfg = MODES[mode]
     t0 = time.perf_counter()
 
@@ -43,11 +49,12 @@ def run_bench(
     meta = machine_info()
     meta["mode"] = mode
     meta["sections"] = list(sections)
+    meta["dimension"] = dimension
     result: dict[str, Any] = {"meta": meta, "config": cfg}
     if "compile" in sections:
         result["compile"] = bench_compile(cfg, _log)
     if "speed" in sections:
-        result["speed"] = bench_speed(cfg, _log)
+        result["speed"] = bench_speed(cfg, _log, dimension)
     if "probes" in sections:
         result["probes"] = bench_probes(cfg, _log)
     if "error" in sections:
@@ -100,6 +107,13 @@ def build_parser() -> argparse.ArgumentParser:
         "--out",
         help="directory for bench.json, tables.md and pareto.png "
         "(default: ./study-bench-<mode>-<date>; never overwritten)",
+    )
+    p.add_argument(
+        "--dimension",
+        type=int,
+        choices=(2, 3),
+        default=2,
+        help="the speed section with disks (2, default) or spheres (3); the other sections are 2D",
     )
     p.add_argument("-q", "--no-progress", action="store_true", help="no progress lines on stderr")
     return p
@@ -154,7 +168,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     log = None if args.no_progress else (lambda msg: print(msg, file=sys.stderr, flush=True))
     try:
-        result = run_bench(mode, sections, out, log)
+        result = run_bench(mode, sections, out, log, args.dimension)
     except KeyboardInterrupt:
         print("study bench: interrupted", file=sys.stderr)
         return 130

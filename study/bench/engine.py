@@ -18,19 +18,27 @@ from .config import PACKING_FRACTION, TC_PAPER, Log
 from .machine import peak_rss_bytes, rss_bytes
 
 
-def warm_kernels(r: float, tc: float, bookkeeping=frozenset()) -> None:
+def warm_kernels(r: float, tc: float, bookkeeping=frozenset(), dimension: int = 2) -> None:
     """Compile (or load from the cache) the event loops a timed run will use, untimed."""
     from solver import Scene, Simulation
 
+    kw = {"dimension": dimension} if dimension != 2 else {}
     sim = Simulation(
-        Scene(200, packing_fraction=0.25, restitution=r, tc=tc, seed=99), bookkeeping=bookkeeping
+        Scene(200, packing_fraction=0.25, restitution=r, tc=tc, seed=99, **kw), bookkeeping=bookkeeping
     )
     sim.equilibrate(2)
     sim.advance_collisions(50)
 
 
 def _time_engine(
-    n: int, nu: float, r: float, tc: float, seed: int, collisions: int, warm_per_particle: float
+    n: int,
+    nu: float,
+    r: float,
+    tc: float,
+    seed: int,
+    collisions: int,
+    warm_per_particle: float,
+    dimension: int = 2,
 ) -> dict:
     """One timed event loop: set-up, elastic warm-up (melts a lattice start), then ``collisions``
     pair collisions (cooling from t = 0 when r < 1)."""
@@ -40,7 +48,8 @@ def _time_engine(
     gc.collect()
     rss0 = rss_bytes()
     t = time.perf_counter()
-    scene = Scene(n_particles=n, packing_fraction=nu, restitution=r, tc=tc, seed=seed)
+    kw = {"dimension": dimension} if dimension != 2 else {}
+    scene = Scene(n_particles=n, packing_fraction=nu, restitution=r, tc=tc, seed=seed, **kw)
     sim = Simulation(scene)
     setup = time.perf_counter() - t
     t = time.perf_counter()
@@ -66,7 +75,9 @@ def _time_engine(
     return rec
 
 
-def _speed_row(cfg: dict, n: int, nu: float, r: float, tc: float, sweep: str, log: Log) -> dict:
+def _speed_row(
+    cfg: dict, n: int, nu: float, r: float, tc: float, sweep: str, log: Log, dimension: int = 2
+) -> dict:
     per = cfg["speed_per_particle"]
     collisions = int(per * n)
     reps = 1
@@ -75,11 +86,12 @@ def _speed_row(cfg: dict, n: int, nu: float, r: float, tc: float, sweep: str, lo
     else:  # a cooling run cannot be made longer without changing its state: repeat it instead
         reps = int(min(9, max(1, math.ceil(cfg["speed_min_collisions"] / collisions))))
     warm = 5.0 if nu <= 0.4 else 20.0
-    recs = [_time_engine(n, nu, r, tc, seed, collisions, warm) for seed in range(1, reps + 1)]
+    recs = [_time_engine(n, nu, r, tc, seed, collisions, warm, dimension) for seed in range(1, reps + 1)]
     walls = np.array([x["wall_s"] for x in recs])
     rates = np.array([x["collisions"] / x["wall_s"] for x in recs])
     row = {
         "sweep": sweep,
+        "dimension": dimension,
         "n_particles": n,
         "packing_fraction": nu,
         "restitution": r,
@@ -96,24 +108,32 @@ def _speed_row(cfg: dict, n: int, nu: float, r: float, tc: float, sweep: str, lo
         "elastic_tc_fraction": float(np.median([x["elastic_tc_fraction"] for x in recs])),
     }
     log(
-        f"speed: N={n} nu={nu} r={r} tc={tc:g}: {row['collisions_per_s'] / 1e6:.3f} M collisions/s "
+        f"speed: {dimension}D N={n} nu={nu} r={r} tc={tc:g}: "
+        f"{row['collisions_per_s'] / 1e6:.3f} M collisions/s "
         f"({row['collisions']} x {reps}, set-up {row['setup_s']:.2f} s)"
     )
     return row
 
 
-def bench_speed(cfg: dict, log: Log) -> dict:
-    """Collisions per second against N and nu, elastic and r = 0.8 / tc = 1e-5; memory."""
-    warm_kernels(1.0, 0.0)
-    warm_kernels(0.8, TC_PAPER)
+def bench_speed(cfg: dict, log: Log, dimension: int = 2) -> dict:
+    """Collisions per second against N and nu, elastic and r = 0.8 / tc = 1e-5; memory.
+
+    ``dimension = 3``: hard spheres, the nu sweep without the values above the 3D initialiser's
+    limit (:data:`solver.scene.MAX_PACKING_FRACTION_3D`)."""
+    from solver.scene import MAX_PACKING_FRACTION_3D
+
+    warm_kernels(1.0, 0.0, dimension=dimension)
+    warm_kernels(0.8, TC_PAPER, dimension=dimension)
     rows = []
     for n in cfg["speed_n"]:  # ascending N: the peak RSS after a row is that row's
         for r, tc in ((1.0, 0.0), (0.8, TC_PAPER)):
-            rows.append(_speed_row(cfg, n, PACKING_FRACTION, r, tc, "N", log))
+            rows.append(_speed_row(cfg, n, PACKING_FRACTION, r, tc, "N", log, dimension))
     for nu in cfg["speed_nu"]:
+        if dimension == 3 and nu > MAX_PACKING_FRACTION_3D:
+            continue
         for r, tc in ((1.0, 0.0), (0.8, TC_PAPER)):
-            rows.append(_speed_row(cfg, cfg["speed_nu_n"], nu, r, tc, "nu", log))
-    return {"rows": rows}
+            rows.append(_speed_row(cfg, cfg["speed_nu_n"], nu, r, tc, "nu", log, dimension))
+    return {"rows": rows, "dimension": dimension}
 
 
 _COMPILE_SCRIPT = r"""

@@ -130,7 +130,9 @@ def _speed_line(r: dict) -> list:
 
 
 def format_speed(speed: dict, compile_: dict | None) -> str:
-    out = ["### 1. Engine speed (pair collisions per second of the event loop)\n"]
+    dim = speed.get("dimension", 2)
+    what = "" if dim == 2 else ", hard spheres (3D)"
+    out = [f"### 1. Engine speed (pair collisions per second of the event loop{what})\n"]
     out.append(markdown_table(_SPEED_HEADERS, [_speed_line(r) for r in speed["rows"]]))
     out.append(
         "\nr = 0.8 rows cool from t = 0 for the timed collisions (TC model, tc = 1e-5 s); "
