@@ -114,6 +114,7 @@ def test_the_options_of_study_bench():
         "--json",
         "--sections",
         "--out",
+        "--dimension",
         "-q",
         "--no-progress",
     }
