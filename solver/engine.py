@@ -1011,6 +1011,8 @@ def make_advance(
                     fast = (t - P[i, TL] < rapid) or (t - P[j, TL] < rapid)
                 move(P, i, t)
                 move(P, j, t)
+                if not dim3:
+                    sx, sy = image_shift(P, i, j, L)
                 reff = r
                 if use_tc:
                     if t - P[i, TLAST] <= tc or t - P[j, TLAST] <= tc:
@@ -1019,7 +1021,6 @@ def make_advance(
                 if dim3:
                     dp, sig, dK = collide3(P, i, j, reff, L)
                 else:
-                    sx, sy = image_shift(P, i, j, L)
                     dp, sig, dK = collide(P, i, j, reff, sx, sy)
                 if keep_last:
                     P[i, TLAST] = t
