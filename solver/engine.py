@@ -933,9 +933,9 @@ def make_advance(
     if dimension not in (2, 3):
         raise ValueError(f"make_advance: dimension = {dimension!r} is invalid: allowed 2 or 3")
     keep_last = use_tc or track_last
+    # only plain values in the closure: numba's on-disk cache keys a closure by its variables, and a
+    # jitted function among them (a dispatcher) would make every process compile the loop again
     dim3 = dimension == 3
-    pred = predict3 if dim3 else predict
-    move = move_to3 if dim3 else move_to
 
     @njit(**JIT)
     def advance(
@@ -991,7 +991,10 @@ def make_advance(
                     stats[S_INVALID] += 1
                     if profile:
                         c1 = cycles()
-                    ev = pred(P, Q, I, i, t, FULL, nc, w, L, head)
+                    if dim3:
+                        ev = predict3(P, Q, I, i, t, FULL, nc, w, L, head)
+                    else:
+                        ev = predict(P, Q, I, i, t, FULL, nc, w, L, head)
                     if profile:
                         c2 = cycles()
                     w_up = tree_update(tk, ti, off, i, ev, la_up, rank)
@@ -1009,8 +1012,14 @@ def make_advance(
                 fast = False
                 if detect_collapse:
                     fast = (t - P[i, TL] < rapid) or (t - P[j, TL] < rapid)
-                move(P, i, t)
-                move(P, j, t)
+                if dim3:
+                    move_to3(P, i, t)
+                else:
+                    move_to(P, i, t)
+                if dim3:
+                    move_to3(P, j, t)
+                else:
+                    move_to(P, j, t)
                 if not dim3:
                     sx, sy = image_shift(P, i, j, L)
                 reff = r
@@ -1033,7 +1042,10 @@ def make_advance(
                 stats[S_COLL] += 1
                 if profile:
                     c1 = cycles()
-                ev = pred(P, Q, I, i, t, FULL, nc, w, L, head)
+                if dim3:
+                    ev = predict3(P, Q, I, i, t, FULL, nc, w, L, head)
+                else:
+                    ev = predict(P, Q, I, i, t, FULL, nc, w, L, head)
                 if profile:
                     c2 = cycles()
                 w_up = tree_update(tk, ti, off, i, ev, la_up, rank)
@@ -1041,7 +1053,10 @@ def make_advance(
                     prefetch_event(P, Q, I, tk, off, w_up)
                 if profile:
                     c3 = cycles()
-                ev = pred(P, Q, I, j, t, FULL, nc, w, L, head)
+                if dim3:
+                    ev = predict3(P, Q, I, j, t, FULL, nc, w, L, head)
+                else:
+                    ev = predict(P, Q, I, j, t, FULL, nc, w, L, head)
                 if profile:
                     c4 = cycles()
                 w_up = tree_update(tk, ti, off, j, ev, la_up, rank)
@@ -1072,7 +1087,10 @@ def make_advance(
                     status = DONE
                     break
                 stats[S_CROSS] += 1
-                move(P, i, t)
+                if dim3:
+                    move_to3(P, i, t)
+                else:
+                    move_to(P, i, t)
                 if dim3:
                     cross3(P, I, head, i, kind, nc, w, L)
                 else:
@@ -1107,7 +1125,10 @@ def make_advance(
                     cell_insert(head, I, i, cy * nc + cx)
                 if profile:
                     c1 = cycles()
-                ev = pred(P, Q, I, i, t, kind, nc, w, L, head)
+                if dim3:
+                    ev = predict3(P, Q, I, i, t, kind, nc, w, L, head)
+                else:
+                    ev = predict(P, Q, I, i, t, kind, nc, w, L, head)
                 if profile:
                     c2 = cycles()
                 w_up = tree_update(tk, ti, off, i, ev, la_up, rank)

@@ -357,3 +357,12 @@ def test_3d_state_stays_within_the_memory_budget():
 
     sim = Simulation(Scene(n_particles=20_000, packing_fraction=0.25, restitution=1.0, tc=0.0, dimension=3))
     assert sim_state_bytes(sim) / 20_000 <= 250
+
+
+@pytest.mark.parametrize("dimension", [2, 3])
+def test_event_loop_closures_hold_plain_values_only_so_the_disk_cache_serves_them(dimension):
+    """numba keys a cached closure by its variables; a jitted function among them pickles differently
+    in every process, and every process would compile the event loop again (10 s)."""
+    loop = E.make_advance(True, True, False, True, dimension=dimension)
+    cells = [c.cell_contents for c in loop.py_func.__closure__]
+    assert cells and all(type(v) in (bool, int) for v in cells), cells
