@@ -1,4 +1,4 @@
-"""coolgas.solver: exact event-driven dynamics of inelastic hard disks in a periodic box.
+"""coolgas.solver: exact event-driven dynamics of inelastic hard disks (or spheres) in a periodic box.
 
 Public API (a contract; see docs/api.md)::
 
@@ -7,6 +7,8 @@ Public API (a contract; see docs/api.md)::
     sim = Simulation(scene)
     sim.equilibrate(100)
     sim.advance_to(0.5)
+
+    spheres = Scene(n_particles=10_000, packing_fraction=0.25, restitution=0.9, dimension=3)
 
 The solver knows nothing of MPI, netCDF or xarray: it returns numpy arrays and plain records.
 """

@@ -145,7 +145,7 @@ class RunSpec:
         """Expected work in particle-collisions (2 per pair collision), used to hand out the longest
         runs first, for in-run progress and for ETAs; *tau* defaults to tau_max::
 
-            N * (equilibrate + 4/(1 - r^2) ln(1 + tau) + 2 (1 - r^2) tau)
+            N * (equilibrate + 4/(1 - r^2) ln(1 + tau) + 2 (1 - r^2) tau)     (3D: 6/(1 - r^2) ln)
 
         The logarithm is the homogeneous cooling state: from Haff's law (Luding 2002, Eq. (3)) the
         per-particle collision rate is t_E(0)^-1 / (1 + tau) and dtau/dt = (1 - r^2) / (4 t_E(0)).
@@ -170,7 +170,9 @@ class RunSpec:
         r = float(self.params["restitution"])
         tau = self.sampling.tau_max if tau is None else max(float(tau), 0.0)
         one_minus_r2 = max(1.0 - r * r, 1e-12)
-        cooling = 4.0 / one_minus_r2 * math.log1p(tau) + 2.0 * one_minus_r2 * tau
+        # 4 = 2 D: dtau/dt = (1 - r^2) / (2 D t_E(0)) (solver.Scene.tau_of), so 6 for spheres
+        two_d = 6.0 if int(self.params.get("dimension", 2)) == 3 else 4.0
+        cooling = two_d / one_minus_r2 * math.log1p(tau) + 2.0 * one_minus_r2 * tau
         return n * (self.equilibrate + cooling)
 
     def scene_error(self) -> str | None:

@@ -141,3 +141,13 @@ def test_run_files_get_the_dimension_attribute_in_2d_too():
 
     assert scene_attrs(Scene(100))["dimension"] == 2
     assert scene_attrs(Scene(100, dimension=3))["dimension"] == 3
+
+
+def test_expected_cost_follows_the_3d_tau():
+    spec = parse_spec(SPEC.format(extra="dimension = [2, 3]"), check_probes=False)
+    c2 = {r.params["seed"]: r for r in spec.runs if r.params["dimension"] == 2}
+    c3 = {r.params["seed"]: r for r in spec.runs if r.params["dimension"] == 3}
+    # the same runs but for the Haff term, 4 -> 6 collisions per particle per (1 - r^2)^-1 ln(1 + tau)
+    n, r2 = 10000, 1 - 0.9**2
+    extra = n * 2.0 / r2 * math.log1p(10.0)
+    assert c3[0].expected_cost() - c2[0].expected_cost() == pytest.approx(extra, rel=1e-12)
