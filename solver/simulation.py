@@ -66,7 +66,8 @@ class Simulation:
     cell_factor : float or None
         Cell side in units of the largest diameter (>= 1). Tuning knob for speed only; None chooses
         ``max(1, 0.625 / sqrt(nu))`` (1.25 at nu = 0.25, about 2.8 at nu = 0.05: fewer cell crossings
-        in dilute gases; measured with ``python -m solver.bench --cell-factor``).
+        in dilute gases; measured with ``python -m solver.bench --cell-factor``); in 3D
+        :func:`default_cell_factor_3d` (1 at nu >= 0.25).
     """
 
     def __init__(self, scene: Scene, bookkeeping=frozenset(), cell_factor: float | None = None, _state=None):
