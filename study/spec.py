@@ -17,8 +17,12 @@ Scene fields are checked by :class:`solver.Scene` itself when a run starts, so o
 (say ``packing_fraction = 0.95``) fails on its own and the rest of the campaign goes on;
 :attr:`CampaignSpec.invalid` lists such runs up front.
 
-Tau is the reduced time of Luding (2002), Sec. 3.1: ``tau = (1 - r^2) t / (4 t_E(0))``. It is
-undefined for elastic scenes (r = 1), which a campaign therefore refuses.
+Tau is the reduced time of Luding (2002), Sec. 3.1: ``tau = (1 - r^2) t / (4 t_E(0))`` (in 3D
+``(1 - r^2) t / (6 t_E(0))``, :meth:`solver.Scene.tau_of`). It is undefined for elastic scenes
+(r = 1), which a campaign therefore refuses.
+
+``dimension`` (2 or 3) is a Scene field like the others (grid-able, in [scene] or [[runs]]); it enters
+the run id only when it is not 2, so 2D runs keep the ids they had before scenes had a dimension.
 """
 
 from __future__ import annotations
@@ -47,7 +51,7 @@ else:  # pragma: no cover
 SCENE_FIELDS: tuple[str, ...] = tuple(f.name for f in fields(Scene))
 #: Per-run parameters: the Scene fields plus the equilibration length.
 RUN_PARAMETERS: tuple[str, ...] = SCENE_FIELDS + ("equilibrate",)
-_INT_PARAMETERS = frozenset({"n_particles", "seed"})
+_INT_PARAMETERS = frozenset({"n_particles", "seed", "dimension"})
 _ARRAY_PARAMETERS = frozenset({"diameters", "masses"})
 _SCENE_DEFAULTS = {f.name: f.default for f in fields(Scene) if f.name != "n_particles"}
 #: Default elastic collisions per particle before t = 0 (the paper: "several hundreds").
@@ -122,8 +126,12 @@ class RunSpec:
 
     def identity(self) -> dict:
         """What determines the run's result (hashed into :attr:`run_id`)."""
+        scene = self.scene_params
+        if scene.get("dimension", 2) == 2:
+            # 2D runs keep the ids they had before scenes had a dimension
+            scene = {k: v for k, v in scene.items() if k != "dimension"}
         return {
-            "scene": self.scene_params,
+            "scene": scene,
             "equilibrate": self.equilibrate,
             "sampling": {
                 "tau_min": self.sampling.tau_min,
@@ -137,7 +145,7 @@ class RunSpec:
         """Expected work in particle-collisions (2 per pair collision), used to hand out the longest
         runs first, for in-run progress and for ETAs; *tau* defaults to tau_max::
 
-            N * (equilibrate + 4/(1 - r^2) ln(1 + tau) + 2 (1 - r^2) tau)
+            N * (equilibrate + 4/(1 - r^2) ln(1 + tau) + 2 (1 - r^2) tau)     (3D: 6/(1 - r^2) ln)
 
         The logarithm is the homogeneous cooling state: from Haff's law (Luding 2002, Eq. (3)) the
         per-particle collision rate is t_E(0)^-1 / (1 + tau) and dtau/dt = (1 - r^2) / (4 t_E(0)).
@@ -162,7 +170,9 @@ class RunSpec:
         r = float(self.params["restitution"])
         tau = self.sampling.tau_max if tau is None else max(float(tau), 0.0)
         one_minus_r2 = max(1.0 - r * r, 1e-12)
-        cooling = 4.0 / one_minus_r2 * math.log1p(tau) + 2.0 * one_minus_r2 * tau
+        # 4 = 2 D: dtau/dt = (1 - r^2) / (2 D t_E(0)) (solver.Scene.tau_of), so 6 for spheres
+        two_d = 6.0 if int(self.params.get("dimension", 2)) == 3 else 4.0
+        cooling = two_d / one_minus_r2 * math.log1p(tau) + 2.0 * one_minus_r2 * tau
         return n * (self.equilibrate + cooling)
 
     def scene_error(self) -> str | None:
@@ -567,7 +577,7 @@ def _axis(name: str, v: Any, path: str) -> list:
         if name not in _INT_PARAMETERS:
             raise SpecError(
                 f"{_where(path, where_key)}: {{start, count}} ranges are for integers "
-                "(n_particles, seed); give a list"
+                "(n_particles, seed, dimension); give a list"
             )
         _unknown(v, {"start", "count", "step"}, path, where_key + ".")
         start = _number(v, "start", path, where_key + ".", default=0, integer=True, minimum=0)
