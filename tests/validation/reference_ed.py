@@ -1,4 +1,4 @@
-"""Brute-force event-driven reference for a few hundred hard disks (independent of ``solver``).
+"""Brute-force event-driven reference for a few hundred hard disks or spheres (independent of ``solver``).
 
 Obviously correct rather than fast: one global clock; at every step the contact time of *every*
 pair (minimum image, O(N^2) numpy) is recomputed from scratch, everybody is advanced to the earliest
@@ -13,6 +13,9 @@ its own last collision is <= tc (no previous collision counts as infinitely long
 Minimum image is exact here: a step of length dt is only taken when ``dt * max|v_i - v_j| <
 L/2 - d_max``, so any pair that touches within the step is closer than L/2 now and its minimum image is
 the image that touches (checked; otherwise :class:`ReferenceError` is raised).
+
+The same code serves D = 2 (disks, periodic square) and D = 3 (spheres, periodic cube): the dimension
+is the number of columns of ``positions``; nothing in the algebra above depends on it.
 
 Nothing here imports :mod:`solver`; it shares no code with the engine.
 """
@@ -29,16 +32,16 @@ class ReferenceError(RuntimeError):
 
 
 class BruteForceED:
-    """Global-clock O(N^2) event-driven hard disks in a periodic square box.
+    """Global-clock O(N^2) event-driven hard disks (D = 2) or spheres (D = 3) in a periodic box.
 
     Parameters
     ----------
-    positions, velocities : (N, 2) numpy.ndarray
+    positions, velocities : (N, D) numpy.ndarray, D = 2 or 3
         Initial state (m, m/s); positions are wrapped into [0, L).
     diameters, masses : (N,) numpy.ndarray
-        Disk diameters (m) and masses (kg).
+        Particle diameters (m) and masses (kg).
     box_length : float
-        Side L of the periodic square box (m).
+        Side L of the periodic square (D = 2) or cubic (D = 3) box (m).
     restitution : float
         Normal coefficient of restitution r (Eq. (2)).
     tc : float
@@ -63,8 +66,10 @@ class BruteForceED:
         self.d = np.array(diameters, dtype=np.float64)
         self.m = np.array(masses, dtype=np.float64)
         n = len(self.x)
-        if self.x.shape != (n, 2) or self.v.shape != (n, 2) or self.d.shape != (n,) or self.m.shape != (n,):
-            raise ValueError("positions/velocities must be (N, 2), diameters/masses (N,)")
+        dim = self.x.shape[1] if self.x.ndim == 2 else 0
+        if dim not in (2, 3) or self.v.shape != (n, dim) or self.d.shape != (n,) or self.m.shape != (n,):
+            raise ValueError("positions/velocities must be (N, D) with D = 2 or 3, diameters/masses (N,)")
+        self.dimension = dim
         self.L = float(box_length)
         self.r = float(restitution)
         self.tc = float(tc)
@@ -187,5 +192,5 @@ class BruteForceED:
         return 0.5 * float(np.sum(self.m * np.einsum("ij,ij->i", self.v, self.v)))
 
     def momentum(self) -> np.ndarray:
-        """Total momentum (kg m/s), shape (2,)."""
+        """Total momentum (kg m/s), shape (D,)."""
         return (self.m[:, None] * self.v).sum(axis=0)

@@ -16,7 +16,7 @@ def wrapped(pos: np.ndarray, L: float) -> np.ndarray:
 
 
 def min_gap_kdtree(positions: np.ndarray, diameters: np.ndarray, L: float) -> float:
-    """Smallest surface gap |r_ij| - (d_i + d_j)/2 over close pairs (m), periodic box; +inf if none.
+    """Smallest surface gap |r_ij| - (d_i + d_j)/2 of close pairs (m), periodic, 2D or 3D; +inf if none.
 
     Uses a periodic cKDTree; only pairs closer than 1.01 largest diameters are examined, which contains
     every overlapping and every touching pair.
@@ -28,7 +28,8 @@ def min_gap_kdtree(positions: np.ndarray, diameters: np.ndarray, L: float) -> fl
     i, j = pairs[:, 0], pairs[:, 1]
     dr = positions[i] - positions[j]
     dr -= L * np.round(dr / L)
-    return float(np.min(np.hypot(dr[:, 0], dr[:, 1]) - 0.5 * (diameters[i] + diameters[j])))
+    dist = np.hypot(dr[:, 0], dr[:, 1]) if dr.shape[1] == 2 else np.sqrt(np.einsum("ij,ij->i", dr, dr))
+    return float(np.min(dist - 0.5 * (diameters[i] + diameters[j])))
 
 
 def periodic_diff(a: np.ndarray, b: np.ndarray, L: float) -> np.ndarray:
