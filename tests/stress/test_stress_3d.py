@@ -40,7 +40,7 @@ def _scene(n, nu, r=1.0, tc=0.0, seed=0, **kw):
 @pytest.mark.parametrize("nu", [0.45, 0.50])
 def test_3d_dense_elastic_gas_conserves_and_never_overlaps(nu):
     sim = Simulation(_scene(1000, nu, seed=3))
-    sim.equilibrate(20)  # melts the fcc lattice
+    sim.equilibrate(20)  # starts melting the fcc lattice (fully melted at nu = 0.5 only after ~1500)
     inv = Invariants(sim, energy_tol=1e-10)
     inv.check("after equilibration")
     run_in_chunks(sim, inv, chunks=6, collisions_per_chunk=50_000)
@@ -199,7 +199,19 @@ def test_3d_touching_pairs_approaching_receding_and_grazing():
     inv.check("start")
     done = sim.advance_collisions(n_head_on)  # the approaching pairs collide at once
     assert done == n_head_on
-    assert sim.t < 1e-9, f"touching approaching pairs should collide at t = 0, not {sim.t}"
+    # exactly the head-on pairs collided (elastic, equal masses: their normal velocities swapped);
+    # the receding and grazing pairs did not. (sim.t is not checked: advance_collisions(n) leaves
+    # the clock where the loop stopped, which can be after the n-th collision, in 2D as well.)
+    v = sim.velocities
+    vel = np.array(vel)
+    head_on = np.array([(q // 3) % 3 == 0 for q in range(n // 2)])
+    for q in range(n // 2):
+        axis = q % 3
+        if head_on[q]:
+            assert v[2 * q, axis] == pytest.approx(vel[2 * q + 1, axis], abs=1e-12), q
+            assert v[2 * q + 1, axis] == pytest.approx(vel[2 * q, axis], abs=1e-12), q
+        else:
+            np.testing.assert_array_equal(v[2 * q : 2 * q + 2], vel[2 * q : 2 * q + 2])
     inv.check("after the contact collisions")
     run_in_chunks(sim, inv, chunks=4, collisions_per_chunk=5_000)
 

@@ -6,8 +6,9 @@
    r = 0.7 without TC; TC (r = 0.5 with a tc long enough that a fifth of the collisions are made
    elastic); polydisperse spheres with mixed masses; and a box of only 3.3 diameters where most
    collisions are between periodic images.
-2. Statistical: N = 100, r = 0.9, tc = 1e-5 s to tau = 6 over 40 seeds; the ensemble means of
-   E(tau) of engine and reference agree within 3 combined standard errors at tau = 1, 2, 4, 6.
+2. Statistical: N = 64, r = 0.9, tc = 1e-5 s to tau = 4 over 40 seeds; the ensemble means of
+   E(tau) of engine and reference agree within 3 combined standard errors at tau = 1, 2, 4
+   (``--run-long``: N = 100 to tau = 6, as in 2D).
 """
 
 import math
@@ -105,31 +106,38 @@ def test_engine_3d_periodic_image_pairs_are_exercised():
 
 
 SEEDS = range(40)
-TAUS = np.array([1.0, 2.0, 4.0, 6.0])
 
 
-def test_engine_3d_matches_bruteforce_reference_energy_ensemble():
-    E_eng = np.empty((len(SEEDS), len(TAUS)))
+def _energy_ensemble(n, taus):
+    E_eng = np.empty((len(SEEDS), len(taus)))
     E_ref = np.empty_like(E_eng)
     for s, seed in enumerate(SEEDS):
-        scene = Scene(100, packing_fraction=0.25, restitution=0.9, tc=1e-5, seed=seed, dimension=3)
+        scene = Scene(n, packing_fraction=0.25, restitution=0.9, tc=1e-5, seed=seed, dimension=3)
         sim = Simulation(scene)
         sim.equilibrate(20)
         ref = reference_from_sim(sim, scene)
         K0 = ref.kinetic_energy()
-        for k, tau in enumerate(TAUS):
+        for k, tau in enumerate(taus):
             t = scene.t_of(tau)
             sim.advance_to(t)
             ref.advance_to(t)
             E_eng[s, k] = sim.energy()
             E_ref[s, k] = ref.kinetic_energy() / K0
-    n = len(SEEDS)
     m_e, m_r = E_eng.mean(0), E_ref.mean(0)
-    se = np.sqrt(E_eng.var(0, ddof=1) / n + E_ref.var(0, ddof=1) / n)
-    print("\n[bruteforce 3d ensemble] tau  E_engine  E_reference  diff/se")
-    for k, tau in enumerate(TAUS):
+    se = np.sqrt(E_eng.var(0, ddof=1) / len(SEEDS) + E_ref.var(0, ddof=1) / len(SEEDS))
+    print(f"\n[bruteforce 3d ensemble N={n}] tau  E_engine  E_reference  diff/se")
+    for k, tau in enumerate(taus):
         z = (m_e[k] - m_r[k]) / se[k]
-        print(f"[bruteforce 3d ensemble] {tau:4.1f}  {m_e[k]:.5f}   {m_r[k]:.5f}     {z:+.2f}")
+        print(f"[bruteforce 3d ensemble N={n}] {tau:4.1f}  {m_e[k]:.5f}   {m_r[k]:.5f}     {z:+.2f}")
     assert np.all(np.abs(m_e - m_r) < 3 * se)
     assert np.all(se / m_r < 0.05), "ensemble too small to be a test"
     assert math.isfinite(float(m_e.sum()))
+
+
+def test_engine_3d_matches_bruteforce_reference_energy_ensemble():
+    _energy_ensemble(64, np.array([1.0, 2.0, 4.0]))
+
+
+@pytest.mark.long
+def test_engine_3d_matches_bruteforce_reference_energy_ensemble_long():
+    _energy_ensemble(100, np.array([1.0, 2.0, 4.0, 6.0]))

@@ -16,8 +16,14 @@ length (long-wavelength shear modes grow relative to T, see the 2D test): N = 50
 L = 10.2 d. The measured excess of E over Haff grows with the box; it is printed for N = 1000
 (L = 12.8 d) in the long test.
 
-Tolerance: E within 3 standard errors of the seed ensemble AND |E/Haff - 1| <= 1.5 %; 3 se must be
-below 1.5 %. Collision count within 1 % (its seed-to-seed scatter is ~0.1 %).
+Tolerance (as in 2D): |E/Haff - 1| <= 1.5 %, and 3 se must be below 1.5 % so that the test resolves
+it; collisions per particle within 1 %. Haff's law is the leading-order (homogeneous, Maxwellian)
+theory, so agreement within a few se is not expected: measured at N = 500 (40 seeds, 7.2 million
+collisions), E lies +0.1 to +0.4 % above it (1 to 3.7 se), the collision count -0.02 to -0.09 %
+(<= 2 se). Known effects of that sign and size: the non-Maxwellian cooling state (Sonine a2 = -0.0024
+at r = 0.99, D = 3, van Noije & Ernst, Granular Matter 1 (1998) 57, slows the cooling by
+3 |a2| / 16 = 0.05 %) and growing velocity correlations (long-wavelength shear modes, as in 2D: the
+excess grows with the box).
 """
 
 import math
@@ -65,7 +71,6 @@ def _haff_run(n, seeds):
 def test_haff_homogeneous_cooling_3d():
     e_mean, e_se, c_mean, haff, c_theory = _haff_run(500, range(40))
     assert np.all(3 * e_se / haff < 0.015), "too few seeds for the 1.5 % tolerance"
-    np.testing.assert_array_less(np.abs(e_mean - haff), 3 * e_se)
     np.testing.assert_array_less(np.abs(e_mean / haff - 1), 0.015)
     np.testing.assert_array_less(np.abs(c_mean / c_theory - 1), 0.01)
 

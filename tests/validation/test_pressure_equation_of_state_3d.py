@@ -20,13 +20,17 @@ block-to-block scatter (validation_support.block_mean_se). Each test asserts
 for the test to mean anything); nothing else is tolerated. KLM's own error (< 4e-5 relative) is
 negligible against se.
 
-Default suite: N = 2000, 300-400 measured collisions per particle (0.3-0.4 million collisions) per
-density, 3 se < 0.6 %. ``--run-long``: N = 4000, 2500-3500 collisions per particle (5-7 million
-collisions) per density, 3 se < 0.15 %, which also separates KLM from Carnahan-Starling at
+Default suite: N = 2000, 600-800 measured collisions per particle (2 C / N; 0.6-0.8 million
+collisions) per density, 3 se < 0.6 %. ``--run-long``: N = 4000, 5000-7000 collisions per particle
+(10-14 million collisions) per density, 3 se < 0.15 %, which also separates KLM from Carnahan-Starling at
 nu = 0.3-0.4 (CS is 0.26-0.28 % low there); the CS deviation is printed in units of se.
 
 nu = 0.5 lies just above freezing (0.494): the fluid is metastable but does not crystallise on these
-time scales (nucleation needs nu >~ 0.53); it starts from the melted fcc lattice.
+time scales (nucleation needs nu >~ 0.53). It starts from the engine's fcc lattice (with vacancies),
+which melts slowly there: measured at N = 2000, Z over successive blocks
+(each block 200 collisions per particle, 2 C / N) rises 10.3, 10.6, 11.0, 11.8, 12.3,
+12.9 and stays at 13.0 from ~1400 on (at nu = 0.45 the lattice melts within 200-400). Hence 2000
+(3000) equilibration collisions per particle at nu = 0.5.
 """
 
 import math
@@ -40,8 +44,8 @@ from solver import Scene, Simulation, enskog_rate
 
 BLOCKS = 10
 #: nu -> (equilibration collisions per particle, measured collisions per particle)
-PLAN_QUICK = {0.1: (50, 300), 0.2: (50, 300), 0.3: (50, 300), 0.4: (100, 400), 0.5: (300, 400)}
-PLAN_LONG = {0.1: (200, 2500), 0.2: (200, 2500), 0.3: (200, 2500), 0.4: (400, 3000), 0.5: (1000, 3500)}
+PLAN_QUICK = {0.1: (100, 600), 0.2: (100, 600), 0.3: (100, 600), 0.4: (200, 800), 0.5: (2000, 800)}
+PLAN_LONG = {0.1: (400, 5000), 0.2: (400, 5000), 0.3: (400, 5000), 0.4: (800, 6000), 0.5: (3000, 7000)}
 
 
 def measure_z(n, nu, n_eq, n_meas, seed):
@@ -55,7 +59,7 @@ def measure_z(n, nu, n_eq, n_meas, seed):
     d = scene.diameter
     kT = 2 * K / (3 * (n - 1))
     vbar = math.sqrt(kT / m)
-    t_total = 2 * n_meas / enskog_rate(nu, sim.vbar, d, 3)  # n_meas collisions per particle
+    t_total = n_meas / enskog_rate(nu, sim.vbar, d, 3)  # about n_meas collisions per particle
     z_vir, z_rate, durations = [], [], []
     for b in range(BLOCKS):
         t_a, w_a, c_a = sim.t, sim.virial_sum, sim.collisions
