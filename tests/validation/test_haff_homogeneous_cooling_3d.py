@@ -18,12 +18,14 @@ L = 10.2 d. The measured excess of E over Haff grows with the box; it is printed
 
 Tolerance (as in 2D): |E/Haff - 1| <= 1.5 %, and 3 se must be below 1.5 % so that the test resolves
 it; collisions per particle within 1 %. Haff's law is the leading-order (homogeneous, Maxwellian)
-theory, so agreement within a few se is not expected: measured at N = 500 (40 seeds, 7.2 million
-collisions), E lies +0.1 to +0.4 % above it (1 to 3.7 se), the collision count -0.02 to -0.09 %
-(<= 2 se). Known effects of that sign and size: the non-Maxwellian cooling state (Sonine a2 = -0.0024
-at r = 0.99, D = 3, van Noije & Ernst, Granular Matter 1 (1998) 57, slows the cooling by
-3 |a2| / 16 = 0.05 %) and growing velocity correlations (long-wavelength shear modes, as in 2D: the
-excess grows with the box).
+theory, so agreement within a few se is not expected. Measured: at N = 500 (40 seeds, 7.2 million
+collisions) E lies +0.1 to +0.4 % above it (1 to 3.7 se), the collision count -0.02 to -0.09 %
+(<= 2 se); at N = 1000 (L = 12.8 d, 60 seeds, 2.2e7 collisions, the long test) E is +0.40 +- 0.07 %
+above it from tau = 3 to 10, the collision count within +0.05 %. The default test runs 20 of the
+N = 500 seeds (3 se = 0.6 % at tau = 10). Known effects of that sign: the non-Maxwellian cooling
+state (Sonine a2 = -0.0024 at r = 0.99, D = 3, van Noije & Ernst, Granular Matter 1 (1998) 57, slows
+the cooling by 3 |a2| / 16 = 0.05 %) and growing velocity correlations (long-wavelength shear modes,
+as in 2D: the excess grows with the box, +0.23 % at L = 10.2 d, +0.40 % at 12.8 d, tau = 10).
 """
 
 import math
@@ -69,7 +71,7 @@ def _haff_run(n, seeds):
 
 
 def test_haff_homogeneous_cooling_3d():
-    e_mean, e_se, c_mean, haff, c_theory = _haff_run(500, range(40))
+    e_mean, e_se, c_mean, haff, c_theory = _haff_run(500, range(20))
     assert np.all(3 * e_se / haff < 0.015), "too few seeds for the 1.5 % tolerance"
     np.testing.assert_array_less(np.abs(e_mean / haff - 1), 0.015)
     np.testing.assert_array_less(np.abs(c_mean / c_theory - 1), 0.01)
