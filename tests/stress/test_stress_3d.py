@@ -200,8 +200,8 @@ def test_3d_touching_pairs_approaching_receding_and_grazing():
     done = sim.advance_collisions(n_head_on)  # the approaching pairs collide at once
     assert done == n_head_on
     # exactly the head-on pairs collided (elastic, equal masses: their normal velocities swapped);
-    # the receding and grazing pairs did not. (sim.t is not checked: advance_collisions(n) leaves
-    # the clock where the loop stopped, which can be after the n-th collision, in 2D as well.)
+    # the receding and grazing pairs did not. (sim.t is not checked: after the n-th collision the
+    # loop synchronises at the next pending event, which can be later, by design and in 2D as well.)
     v = sim.velocities
     vel = np.array(vel)
     head_on = np.array([(q // 3) % 3 == 0 for q in range(n // 2)])
