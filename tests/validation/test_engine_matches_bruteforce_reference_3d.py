@@ -45,7 +45,7 @@ def _mono(n, nu, r, tc, seed):
 SCENES = {
     "elastic": lambda: _mono(100, 0.25, 1.0, 0.0, 1),
     "inelastic": lambda: _mono(100, 0.25, 0.7, 0.0, 2),
-    # t_E(0) at nu = 0.3 is about 0.9 ms: tc = 2e-4 s makes many re-collisions elastic
+    # t_E(0) at nu = 0.3 is 0.69 ms: tc = 2e-4 s makes many re-collisions elastic
     "tc": lambda: _mono(100, 0.3, 0.5, 2e-4, 3),
     "poly_mixed_mass": lambda: _poly_scene(100, 4),
     "periodic_images": lambda: _mono(20, 0.3, 0.8, 0.0, 5),
