@@ -905,7 +905,8 @@ def make_probes(
     names : sequence of str
         Probe names from :data:`PROBE_NAMES`.
     scene : solver.Scene
-        The run's scene (box length, diameters, N).
+        The run's scene (box length, diameters, N). For ``scene.dimension == 3`` the probes are the
+        3D forms of :mod:`solver.probes3d`; a probe without one raises ValueError naming it.
     options : dict, optional
         ``{probe_name: {option: value}}`` overriding :data:`PROBE_DEFAULTS`; options of probes not
         in ``names`` are validated and ignored.
@@ -915,4 +916,10 @@ def make_probes(
     if dup:
         raise ValueError(f"probe(s) {', '.join(dup)} requested more than once")
     resolved = resolve_options(names, options)
+    if getattr(scene, "dimension", 2) != 2:
+        # 3D: the probes of solver/probes3d.py; a probe without a 3D form is refused by name
+        from solver.probes3d import PROBES_3D, check_dimension
+
+        check_dimension(names, scene)
+        return [PROBES_3D[n](scene, resolved[n]) for n in names]
     return [_PROBE_CLASSES[n](scene, resolved[n]) for n in names]
