@@ -1,4 +1,4 @@
-"""The sample probes of a three-dimensional scene (hard spheres); registered by :func:`solver.probes.make_probes`.
+"""The sample probes of a three-dimensional scene (hard spheres), chosen by :func:`solver.probes.make_probes`.
 
 Each 3D probe is the 2D probe of the same name (:mod:`solver.probes`, :mod:`solver.probes_structure`)
 with the geometry that depends on the dimension replaced; options, validation, state and the layout of
@@ -103,7 +103,11 @@ class SnapshotProbe3(SnapshotProbe):
 
     def extra(self):
         out = super().extra()
-        out["snapshot_z"] = (("snapshot", "particle"), self._z.copy(), {"units": "m", "long_name": "z position"})
+        out["snapshot_z"] = (
+            ("snapshot", "particle"),
+            self._z.copy(),
+            {"units": "m", "long_name": "z position"},
+        )
         return out
 
 
@@ -448,7 +452,8 @@ class OrderProbe3(OrderProbe):
                 f8,
                 {
                     **a,
-                    "long_name": "fraction of spheres with >= min_neighbours solid-like bonds (q6.q6 > threshold)",
+                    "long_name": "fraction of spheres with >= min_neighbours solid-like bonds "
+                    "(q6.q6 > threshold)",
                     "threshold": self.options["threshold"],
                     "min_neighbours": self.options["min_neighbours"],
                 },
@@ -514,12 +519,18 @@ class OrderProbe3(OrderProbe):
             "q6_snapshot_neighbours": (
                 sp,
                 self._snap.fields["neighbours"].copy(),
-                {"units": "1", "long_name": "neighbours within the cutoff of each particle (-1: not reached)"},
+                {
+                    "units": "1",
+                    "long_name": "neighbours within the cutoff of each particle (-1: not reached)",
+                },
             ),
             "q6_snapshot_bonds": (
                 sp,
                 self._snap.fields["bonds"].copy(),
-                {"units": "1", "long_name": "solid-like bonds (q6.q6 > threshold) of each particle (-1: not reached)"},
+                {
+                    "units": "1",
+                    "long_name": "solid-like bonds (q6.q6 > threshold) of each particle (-1: not reached)",
+                },
             ),
         }
 
