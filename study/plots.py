@@ -143,7 +143,12 @@ def plot_clusters(growth) -> Figure:  # noqa: F821
 
 
 def plot_pair_correlation(pc) -> Figure:  # noqa: F821
-    """Fig. 4: ensemble-mean g(r/d) at the chosen tau, one panel per case."""
+    """Fig. 4: ensemble-mean g(r/d) at the chosen tau, one panel per case; dotted lines at the peaks of
+    triangular order (1, sqrt(3), 2) for disks, and for spheres (``pc.dimension == 3``) at the fcc peaks
+    (1, sqrt(2), sqrt(3), 2; dotted) and the peaks of hcp only (sqrt(8/3), sqrt(11/3); dash-dot)."""
+    from study.analysis.dimension import FCC_PEAKS, HCP_PEAKS
+
+    dim = int(getattr(pc, "dimension", 2))
     items = pc.per_case
     n = len(items)
     ncols = min(n, 3)
@@ -156,8 +161,14 @@ def plot_pair_correlation(pc) -> Figure:  # noqa: F821
         taus = d["g_tau"].values
         for k, col in enumerate(colours(taus.size)):
             a.plot(sep, d["g_mean"].values[k], "-", color=col, lw=1.0, label=rf"$\tau$ = {taus[k]:.3g}")
-        for x in (1.0, math.sqrt(3.0), 2.0):
-            a.axvline(x, color="0.6", ls=":", lw=0.8)
+        if dim == 3:
+            for x in FCC_PEAKS:
+                a.axvline(x, color="0.6", ls=":", lw=0.8)
+            for x in sorted(set(HCP_PEAKS) - set(FCC_PEAKS)):
+                a.axvline(x, color="0.6", ls="-.", lw=0.8)
+        else:
+            for x in (1.0, math.sqrt(3.0), 2.0):
+                a.axvline(x, color="0.6", ls=":", lw=0.8)
         a.set(xlabel=r"$r/d$", ylabel=r"$g(r/d)$", title=case_label(case, var))
         a.legend(fontsize="small")
     for j in range(n, nrows * ncols):
@@ -284,6 +295,83 @@ def plot_snapshots(taus, xs, ys, rates, box_length: float, diameter: float, titl
         )
     for j in range(n, nrows * ncols):
         ax[j // ncols, j % ncols].set_visible(False)
+    if coll is not None:
+        fig.colorbar(
+            coll,
+            ax=ax.ravel().tolist(),
+            shrink=0.8,
+            extend="both",
+            label=r"collision rate $t_n^{-1}$ (s$^{-1}$)",
+        )
+    if title:
+        fig.suptitle(title)
+    return fig
+
+
+def plot_snapshots3d(
+    taus,
+    xs,
+    ys,
+    zs,
+    rates,
+    box_length: float,
+    diameter: float,
+    slab: float | None = None,
+    title: str = "",
+    rate_range: tuple[float, float] | None = None,
+) -> Figure:  # noqa: F821
+    """Fig. 1 for spheres: per tau (columns) a slab (top: the spheres with ``|z - L/2| < slab/2``, drawn
+    at their true diameter, seen along z) and the projection of all spheres onto the x-y plane (bottom:
+    points); colour: the collision rate on a log scale ``rate_range`` (default that of the 2D figure);
+    grey: no rate. ``slab`` defaults to 2 diameters."""
+    from matplotlib import colormaps
+    from matplotlib.collections import EllipseCollection
+    from matplotlib.colors import LogNorm
+
+    n = len(taus)
+    slab = 2.0 * diameter if slab is None else float(slab)
+    fig, ax = figure(n, 2, width=3.4, height=3.4)
+    cmap = colormaps["jet"].with_extremes(under="navy", over="darkred", bad="0.7")
+    lo_hi = RATE_RANGE if rate_range is None else rate_range
+    norm = LogNorm(*lo_hi)
+    coll = None
+    for i in range(n):
+        x, y, z, r = (np.asarray(v, dtype=float) for v in (xs[i], ys[i], zs[i], rates[i]))
+        ok = np.isfinite(x) & np.isfinite(y) & np.isfinite(z)
+        r = np.where(r > 0, r, lo_hi[0] * 1e-3)
+        top, bot = ax[0, i], ax[1, i]
+        sel = ok & (np.abs(z - 0.5 * box_length) < 0.5 * slab)
+        dd = np.full(sel.sum(), diameter)
+        coll = EllipseCollection(
+            dd,
+            dd,
+            np.zeros(sel.sum()),
+            units="xy",
+            offsets=np.column_stack([x[sel], y[sel]]),
+            offset_transform=top.transData,
+            cmap=cmap,
+            norm=norm,
+            linewidths=0,
+        )
+        coll.set_array(np.ma.masked_invalid(r[sel]))
+        top.add_collection(coll)
+        top.set_title(
+            rf"$\tau$ = {taus[i]:.3g}: slab $|z - L/2| < {slab / diameter:.3g}\,d/2$", fontsize="small"
+        )
+        order = np.argsort(z[ok])  # the spheres on top (large z) drawn last
+        bot.scatter(
+            x[ok][order],
+            y[ok][order],
+            c=np.ma.masked_invalid(r[ok][order]),
+            s=0.3,
+            cmap=cmap,
+            norm=norm,
+            linewidths=0,
+            rasterized=True,
+        )
+        bot.set_title(f"projection of all {int(ok.sum())} spheres", fontsize="small")
+        for a in (top, bot):
+            a.set(xlim=(0, box_length), ylim=(0, box_length), aspect="equal", xticks=[], yticks=[])
     if coll is not None:
         fig.colorbar(
             coll,

@@ -74,14 +74,17 @@ def plot_sonine(vel) -> Figure:  # noqa: F821
 
 def plot_speed_distribution(vel) -> Figure:  # noqa: F821
     """P(c) of the reduced speed at chosen tau, log-linear (the high-energy tail), one panel per case,
-    with the Maxwellian 2 c exp(-c^2) (black) and its first Sonine correction with the theoretical a2
-    (dashed); below each, the ratio to the Maxwellian."""
+    with the Maxwellian (black; 2 c exp(-c^2) in 2D, 4 c^2 exp(-c^2)/sqrt(pi) in 3D, the dimension of
+    ``vel``) and its first Sonine correction with the theoretical a2 (dashed); below each, the ratio to
+    the Maxwellian."""
     from study.analysis.velocity import maxwell_speed_pdf, sonine_s2, sonine_speed_pdf
 
     items = vel.per_case
     n = len(items)
     fig, ax = figure(n, 2, width=4.6, height=3.2)
     var = varying(vel.cases)
+    dim = int(getattr(vel, "dimension", 2))
+    mlabel = r"$2c\,e^{-c^2}$" if dim == 2 else r"$4c^2 e^{-c^2}/\sqrt{\pi}$"
     for i, (case, d) in enumerate(items):
         top, bot = ax[0, i], ax[1, i]
         c = d["reduced_speed"].values
@@ -92,14 +95,14 @@ def plot_speed_distribution(vel) -> Figure:  # noqa: F821
         for k, col in enumerate(colours(taus.size)):
             ok = P[k] > 0
             top.plot(c[ok], P[k][ok], "o", ms=2.0, color=col, label=rf"$\tau$ = {taus[k]:.3g}")
-            bot.plot(c[ok], P[k][ok] / maxwell_speed_pdf(c[ok]), "-", lw=0.9, color=col)
-        top.plot(cf, maxwell_speed_pdf(cf), "-", color="k", lw=1.0, label=r"Maxwell $2c\,e^{-c^2}$")
+            bot.plot(c[ok], P[k][ok] / maxwell_speed_pdf(c[ok], dim), "-", lw=0.9, color=col)
+        top.plot(cf, maxwell_speed_pdf(cf, dim), "-", color="k", lw=1.0, label="Maxwell " + mlabel)
         bot.axhline(1.0, color="k", lw=1.0)
         if math.isfinite(th):
             sl = rf"$[1 + a_2 S_2(c^2)]$, $a_2$ = {th:.4f}"
             top.plot(
                 cf,
-                np.where(sonine_speed_pdf(cf, th) > 0, sonine_speed_pdf(cf, th), np.nan),
+                np.where(sonine_speed_pdf(cf, th, d=dim) > 0, sonine_speed_pdf(cf, th, d=dim), np.nan),
                 "--",
                 color="k",
                 lw=1.0,
@@ -107,7 +110,7 @@ def plot_speed_distribution(vel) -> Figure:  # noqa: F821
             )
             bot.plot(
                 cf,
-                1.0 + th * sonine_s2(cf * cf),  # the ratio of the Sonine form to the Maxwellian
+                1.0 + th * sonine_s2(cf * cf, dim),  # the ratio of the Sonine form to the Maxwellian
                 "--",
                 color="k",
                 lw=1.0,
@@ -120,7 +123,7 @@ def plot_speed_distribution(vel) -> Figure:  # noqa: F821
         floor = 0.3 * float(pos.min()) if pos.size else 1e-6  # a third of one particle's density
         top.set(yscale="log", ylim=(floor, 2.0), xlabel=r"$c = |v - u|/v_T$", ylabel=r"$P(c)$")
         top.set_title(case_label(case, var), fontsize="small")
-        bot.set(yscale="log", ylim=(0.1, 30.0), xlabel=r"$c$", ylabel=r"$P(c) / (2c\,e^{-c^2})$")
+        bot.set(yscale="log", ylim=(0.1, 30.0), xlabel=r"$c$", ylabel=r"$P(c)$ / " + mlabel)
         top.legend(fontsize="x-small")
         for a in (top, bot):
             a.grid(True, which="major", alpha=0.3)

@@ -16,7 +16,8 @@ import numpy as np
 from study.plots import case_label, colours, figure
 from study.slopes import LocalSlopes, Plateau, WindowMap
 
-#: The 2D prediction alpha = d/2 = 1 (Brito & Ernst, Europhys. Lett. 43 (1998) 497).
+#: The 2D prediction alpha = d/2 = 1 (Brito & Ernst, Europhys. Lett. 43 (1998) 497); 1.5 in 3D
+#: (Nie, Ben-Naim & Chen, Phys. Rev. Lett. 89 (2002) 204301), passed as ``theory`` / ``centre``.
 THEORY_ALPHA = 1.0
 
 
@@ -43,12 +44,14 @@ def plot_local_slopes(
     items: Sequence[tuple[dict | str, LocalSlopes]],
     plateaus: Sequence[Plateau | None] | None = None,
     paper: Sequence[float | None] | None = None,
+    theory: float = THEORY_ALPHA,
 ):
     """alpha(tau) = -d ln E / d ln tau per case.
 
     Left: mean over seeds with a band of +-1 standard error; a plateau (if given and found) as a
     horizontal bar over its tau range with its error; *paper* values (positive alpha, e.g. 0.920)
-    as dashed lines; the 2D prediction alpha = 1 dotted. Right: every seed's alpha (thin lines)
+    as dashed lines; the prediction alpha = d/2 (*theory*: 1 in 2D, 1.5 in 3D)
+    dotted. Right: every seed's alpha (thin lines)
     and alpha of the ensemble-mean E (thick). The legend names the cases by colour and, in grey,
     the kinds of mark (plateau, paper value) that are drawn, so that it stays short for many cases.
     """
@@ -105,7 +108,7 @@ def plot_local_slopes(
                 va="center",
             )
     for a in (left, right):
-        a.axhline(THEORY_ALPHA, color="k", ls=":", lw=1.0, label=r"$d/2 = 1$")
+        a.axhline(theory, color="k", ls=":", lw=1.0, label=rf"$d/2 = {theory:g}$")
         a.set(xscale="log", xlabel=r"$\tau$", ylabel=r"$\alpha = -\mathrm{d}\ln E / \mathrm{d}\ln\tau$")
         a.grid(True, which="major", alpha=0.3)
     marks = []
@@ -129,8 +132,8 @@ def _text_colour(rgba) -> str:
 
 
 def plot_window_maps(items: Sequence[tuple[dict | str, WindowMap]], centre: float = -THEORY_ALPHA):
-    """Heat maps of the fitted exponent (left; diverging colours centred on *centre*, the 2D
-    prediction -1, cells annotated) and its jackknife seed error (right) for every window
+    """Heat maps of the fitted exponent (left; diverging colours centred on *centre*, the prediction
+    -d/2: -1 in 2D, -1.5 in 3D, cells annotated) and its jackknife seed error (right) for every window
     [start, end], one row per case; blank cells: end <= start or too few samples."""
     from matplotlib import colormaps
     from matplotlib.colors import TwoSlopeNorm

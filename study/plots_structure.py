@@ -180,23 +180,25 @@ def plot_cluster_sizes(sizes, growth=None) -> Figure:  # noqa: F821
 
 
 def plot_order(order) -> Figure:  # noqa: F821
-    """Mean local order psi6_mean (left) and crystalline fraction (right) against tau, bands: standard
-    error over seeds."""
+    """Mean local order (left: psi6_mean of disks, q6_mean of spheres) and crystalline fraction
+    (right) against tau, bands: standard error over seeds."""
     fig, ax = figure(2)
     var = varying(order.cases)
+    q6 = getattr(order, "order_parameter", "psi6") == "q6"
+    loc = "q6_mean" if q6 else "psi6_mean"
     for (case, d), col in zip(order.per_case, colours(len(order.cases))):
         tau = d["tau"].values
         lab = case_label(case, var)
-        _band(ax[0, 0], tau, d["psi6_mean"].values, d["psi6_mean_sem"].values, col, lab)
+        _band(ax[0, 0], tau, d[loc].values, d[loc + "_sem"].values, col, lab)
         _band(ax[0, 1], tau, d["crystalline"].values, d["crystalline_sem"].values, col, lab, floor=0.0)
     o = order.options
-    ax[0, 0].set(xscale="log", xlabel=r"$\tau$", ylabel=r"$\langle|\psi_6|\rangle$", title="mean local order")
-    ax[0, 1].set(
-        xscale="log",
-        xlabel=r"$\tau$",
-        ylabel="crystalline fraction",
-        title=rf"$|\psi_6| > {o.get('threshold', '?')}$, $\geq {o.get('min_neighbours', '?')}$ neighbours",
-    )
+    ylabel = r"$\langle q_6 \rangle$" if q6 else r"$\langle|\psi_6|\rangle$"
+    ax[0, 0].set(xscale="log", xlabel=r"$\tau$", ylabel=ylabel, title="mean local order")
+    if q6:
+        crit = rf"$\geq {o.get('min_neighbours', '?')}$ bonds $q_6 \cdot q_6 > {o.get('threshold', '?')}$"
+    else:
+        crit = rf"$|\psi_6| > {o.get('threshold', '?')}$, $\geq {o.get('min_neighbours', '?')}$ neighbours"
+    ax[0, 1].set(xscale="log", xlabel=r"$\tau$", ylabel="crystalline fraction", title=crit)
     for a in ax[0]:
         a.legend(fontsize="small")
         a.grid(True, which="major", alpha=0.3)
@@ -212,9 +214,12 @@ def _panels(n: int, width: float = 3.8):
     return fig, [ax[i // ncols, i % ncols] for i in range(n)]
 
 
-def plot_psi6_snapshots(taus, xs, ys, psi6, box_length: float, diameter: float, title: str = "") -> Figure:  # noqa: F821
+def plot_psi6_snapshots(
+    taus, xs, ys, psi6, box_length: float, diameter: float, title: str = "", label: str | None = None
+) -> Figure:  # noqa: F821
     """Disks at their true size coloured by |psi6| (0 to 1; light grey: NaN, e.g. too few neighbours),
-    one panel per tau."""
+    one panel per tau. ``label``: the colour bar's label (default |psi6|; the 3D report draws a slab of
+    spheres coloured by q6 with it)."""
     from matplotlib import colormaps
     from matplotlib.collections import EllipseCollection
     from matplotlib.colors import Normalize
@@ -248,7 +253,8 @@ def plot_psi6_snapshots(taus, xs, ys, psi6, box_length: float, diameter: float, 
             title=rf"$\tau$ = {t:.3g}",
         )
     if coll is not None:
-        fig.colorbar(coll, ax=axes, shrink=0.8, label=r"$|\psi_6|$ (bond-orientational order)")
+        label = r"$|\psi_6|$ (bond-orientational order)" if label is None else label
+        fig.colorbar(coll, ax=axes, shrink=0.8, label=label)
     if title:
         fig.suptitle(title)
     return fig

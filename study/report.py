@@ -20,6 +20,11 @@
   the coarse-grained velocity field, read from the run files when they have them).
 
 Reference: S. Luding, C. R. Physique 3 (2002) 153-161.
+
+Spheres (a campaign of 3D runs, :func:`study.analysis.dimension.campaign_dimension`): the same figures
+and sections in their 3D form (Fig. 1 as a slab and a projection, g(r) with the fcc and hcp peaks,
+Steinhardt q6 in place of psi6, the 3D Enskog, Haff and Sonine formulas, the prediction E ~ t^(-3/2));
+the text names spheres, not disks.
 """
 
 from __future__ import annotations
@@ -42,6 +47,7 @@ from study.analysis import (
     summary_rows,
     write_analysis,
 )
+from study.analysis.dimension import FCC_PEAKS, HCP_PEAKS, campaign_dimension, decay_prediction, particles
 
 REPORT_DIR = layout.REPORT_DIR
 
@@ -69,6 +75,11 @@ def _snapshot_runs(directory: Path, ds) -> list[tuple[float, Path]]:
 
 def _box_geometry(run) -> tuple[float, float]:
     """(box side L, mean diameter d) in m from a run file's attributes."""
+    if int(run.attrs.get("dimension", 2)) == 3:  # spheres: the box side the run file records
+        d = float(run.attrs["diameter"])
+        if "diameters" in run.attrs:
+            d = float(np.asarray(run.attrs["diameters"], dtype=float).mean())
+        return float(run.attrs["box_length"]), d
     L = float(
         np.sqrt(
             float(run.attrs["n_particles"])
@@ -101,6 +112,13 @@ def _snapshot_figure(path: Path, title: str):
         ys = run["snapshot_y"].values[keep]
         rates = run["snapshot_rate"].values[keep]
         L, d = _box_geometry(run)
+        if "snapshot_z" in run:  # spheres: a slab and the projection, rates relative to t_E(0)^-1
+            zs = run["snapshot_z"].values[keep]
+            rate0 = 1.0 / float(run.attrs["t_E0"])
+            lo, hi = (x / PAPER["t_E_inv0"] * rate0 for x in plots.RATE_RANGE)
+            return plots.plot_snapshots3d(
+                taus[keep], xs, ys, zs, rates, L, d, title=title, rate_range=(lo, hi)
+            )
     return plots.plot_snapshots(taus[keep], xs, ys, rates, L, d, title=title)
 
 
@@ -114,7 +132,7 @@ def _paper_order(item) -> float:
     return -float(item[0].get("restitution", 0.0))
 
 
-def decay_exponent_section(results: dict, out: Path, counts: dict | None = None):
+def decay_exponent_section(results: dict, out: Path, counts: dict | None = None, dimension: int = 2):
     """Figures and Markdown of the analyses 'slopes' (:class:`study.analysis.LocalExponent`) and
     'windows' (:class:`study.analysis.FitWindowMap`): returns ``([(file name, caption)], lines)``;
     nothing when neither ran (no energy probe). The methods are described with the options the
@@ -122,6 +140,7 @@ def decay_exponent_section(results: dict, out: Path, counts: dict | None = None)
     from study import plots_decay
     from study.slopes import window_map_table
 
+    alpha = decay_prediction(dimension)
     figures: list[tuple[str, str]] = []
     lines: list[str] = []
     if "slopes" not in results and "windows" not in results:
@@ -134,9 +153,9 @@ def decay_exponent_section(results: dict, out: Path, counts: dict | None = None)
         for case, _, _ in objs:
             r = case.get("restitution")
             p = PAPER["decay_exponent"].get(round(float(r), 6)) if r is not None else None
-            paper.append(None if p is None else -p)
+            paper.append(None if p is None or dimension != 2 else -p)  # the paper's exponents are 2D
         fig = plots_decay.plot_local_slopes(
-            [(c, ls) for c, ls, _ in objs], plateaus=[p for _, _, p in objs], paper=paper
+            [(c, ls) for c, ls, _ in objs], plateaus=[p for _, _, p in objs], paper=paper, theory=alpha
         )
         plots.save(fig, out / LOCAL_SLOPES_FIGURE)
         figures.append(
@@ -144,9 +163,17 @@ def decay_exponent_section(results: dict, out: Path, counts: dict | None = None)
                 LOCAL_SLOPES_FIGURE,
                 "Local exponent alpha(tau) = -d ln E / d ln tau: left, mean over seeds with a band of "
                 "+-1 standard error, the plateau (thick bar: its tau range and value, shaded: its "
-                "jackknife error), the paper's exponent for the same r dashed (Sec. 3.1: 0.920, 0.927, "
-                "0.941 for r = 0.9, 0.8, 0.6) and the 2D prediction d/2 = 1 dotted; right, every "
-                f"seed's alpha (thin) and alpha of the ensemble-mean E (thick). Smoothing: {sl.method()}.",
+                "jackknife error), "
+                + (
+                    "the paper's exponent for the same r dashed (Sec. 3.1: 0.920, 0.927, "
+                    "0.941 for r = 0.9, 0.8, 0.6) and the 2D prediction d/2 = 1 dotted; "
+                    if dimension == 2
+                    else "the 3D prediction of the clustering regime, alpha = d/2 = 1.5 (E ~ t^(-3/2); "
+                    "Brito & Ernst, EPL 43 (1998) 497; Nie, Ben-Naim & Chen, PRL 89 (2002) 204301) "
+                    "dotted; "
+                )
+                + f"right, every seed's alpha (thin) and alpha of the ensemble-mean E (thick). "
+                f"Smoothing: {sl.method()}.",
             )
         )
         lines += [
@@ -162,13 +189,14 @@ def decay_exponent_section(results: dict, out: Path, counts: dict | None = None)
     if "windows" in results:
         wn = results["windows"]
         maps = sorted(wn.maps, key=_paper_order)
-        plots.save(plots_decay.plot_window_maps(maps), out / WINDOW_MAPS_FIGURE)
+        plots.save(plots_decay.plot_window_maps(maps, centre=-alpha), out / WINDOW_MAPS_FIGURE)
         figures.append(
             (
                 WINDOW_MAPS_FIGURE,
                 "Fit-window map: the exponent of E fitted in every window [start, end] (left; colours "
-                "centred on the 2D prediction -1, cells annotated) and its delete-one-seed jackknife "
-                "error (right), one row per case; blank: end <= start or too few samples. "
+                f"centred on the {dimension}D prediction {-alpha:g}, cells annotated) and its "
+                "delete-one-seed jackknife error (right), one row per case; blank: end <= start or too "
+                "few samples. "
                 f"Method: {wn.method()}.",
             )
         )
@@ -193,6 +221,8 @@ def _psi6_snapshot_figure(path: Path, title: str):
     if not path.exists():
         return None
     with xr.open_dataset(path, engine="netcdf4") as run:
+        if "snapshot_z" in run and "q6_snapshot" in run:
+            return _q6_slab_figure(run, title)
         if "snapshot_x" not in run or "psi6_snapshot" not in run:
             return None
         st = np.asarray(run["snapshot_tau"].values, dtype=float)
@@ -218,6 +248,44 @@ def _psi6_snapshot_figure(path: Path, title: str):
     return plots_structure.plot_psi6_snapshots(st[i], xs, ys, psi, L, d, title=title)
 
 
+def _matching_snapshots(run, order_tau_var: str):
+    """Index pairs (snapshot, order snapshot) with the same actual tau."""
+    st = np.asarray(run["snapshot_tau"].values, dtype=float)
+    ot = np.asarray(run[order_tau_var].values, dtype=float)
+    return [
+        (i, int(np.flatnonzero(np.isclose(ot, t, rtol=1e-12, atol=0.0))[0]))
+        for i, t in enumerate(st)
+        if np.isfinite(t) and np.isclose(ot, t, rtol=1e-12, atol=0.0).any()
+    ]
+
+
+def _q6_slab_figure(run, title: str, slab_diameters: float = 2.0):
+    """Spheres of the slab ``|z - L/2| < slab_diameters d / 2`` coloured by q6 (Steinhardt), at the taus
+    where the snapshot and order probes both kept a field; spheres with fewer solid-like bonds than
+    ``min_neighbours`` grey."""
+    pairs = _matching_snapshots(run, "order_snapshot_tau")
+    if not pairs:
+        return None
+    i, j = (np.array(x, dtype=int) for x in zip(*pairs))
+    L, d = _box_geometry(run)
+    z = np.asarray(run["snapshot_z"].values[i], dtype=float)
+    sel = np.abs(z - 0.5 * L) < 0.5 * slab_diameters * d
+    q = np.asarray(run["q6_snapshot"].values[j], dtype=float)
+    if "q6_snapshot_bonds" in run:
+        mn = (
+            int(run["crystalline_fraction"].attrs.get("min_neighbours", 7))
+            if "crystalline_fraction" in run
+            else 7
+        )
+        q = np.where(run["q6_snapshot_bonds"].values[j] >= mn, q, np.nan)
+    xs = np.where(sel, run["snapshot_x"].values[i], np.nan)
+    ys = np.where(sel, run["snapshot_y"].values[i], np.nan)
+    st = np.asarray(run["snapshot_tau"].values, dtype=float)
+    return plots_structure.plot_psi6_snapshots(
+        st[i], xs, ys, q, L, d, title=title, label=r"$q_6$ (Steinhardt), slab $|z - L/2| < d$"
+    )
+
+
 def _flow_field_figure(path: Path, title: str):
     """The coarse-grained velocity field (``flow_snapshot_ux/uy``) at its finite taus; None without it."""
     import xarray as xr
@@ -233,6 +301,9 @@ def _flow_field_figure(path: Path, title: str):
             return None
         ux, uy = run["flow_snapshot_ux"].values[keep], run["flow_snapshot_uy"].values[keep]
         L, _ = _box_geometry(run)
+        if ux.ndim == 4:  # spheres: (snapshot, box_z, box_y, box_x); the plane of boxes at z = L/2
+            k = ux.shape[1] // 2
+            ux, uy = ux[:, k], uy[:, k]
     return plots_structure.plot_flow_field(taus[keep], ux, uy, L, title=title)
 
 
@@ -257,7 +328,7 @@ def _flow_verdict(excess: float, flow: float) -> str:
     return f"is partly flow energy (flow / excess = {share:.2f})"
 
 
-def _flow_section(results: dict, out: Path, figures: list) -> list[str]:
+def _flow_section(results: dict, out: Path, figures: list, dimension: int = 2) -> list[str]:
     """Flow against thermal energy, shear/sound spectra with k_c, and the verdict on the early Haff
     departure (analysis ``flow``)."""
     if "flow" not in results:
@@ -281,15 +352,27 @@ def _flow_section(results: dict, out: Path, figures: list) -> list[str]:
             "the shear instability of the homogeneous cooling state (shear modes with k < k_c grow).",
         )
     )
+    if dimension == 3:
+        theory = (
+            "zeta = (1 - r^2)/(3 t_E) and the Enskog shear viscosity of hard spheres (first Sonine "
+            "approximation, Chapman & Cowling): k_c d = 8 nu sqrt(6 (1 - r^2) g(nu) / (5 pi F3(nu))), "
+            "F3 = (1/g)(1 + 8 nu g/5)^2 + 768 nu^2 g/(25 pi), g the Carnahan-Starling contact value "
+            "(study/hydro.py; elastic transport coefficients). Spectra in units of equipartition: the "
+            "shear spectrum over 2E/3 (two components), the sound spectrum over E/3."
+        )
+    else:
+        theory = (
+            "zeta = (1 - r^2)/(2 t_E) and the Enskog shear viscosity of disks (Gass 1971): "
+            "k_c d = 4 nu sqrt((1 - r^2) g(nu) / (pi F(nu))), F = 1/g + 2 nu + (1 + 8/pi) nu^2 g "
+            "(study/hydro.py; elastic transport coefficients)."
+        )
     lines = [
         "## Flow and the shear instability",
         "",
         "Linear hydrodynamics of the homogeneous cooling state: the shear modes of the flow grow "
         "against the thermal energy when k < k_c, k_c^2 = rho zeta / (2 eta) (Goldhirsch & Zanetti "
         "1993; van Noije & Ernst, Granular Matter 1 (1998) 57), with the cooling rate of Haff's law "
-        "zeta = (1 - r^2)/(2 t_E) and the Enskog shear viscosity of disks (Gass 1971): "
-        "k_c d = 4 nu sqrt((1 - r^2) g(nu) / (pi F(nu))), F = 1/g + 2 nu + (1 + 8/pi) nu^2 g "
-        "(study/hydro.py; elastic transport coefficients).",
+        + theory,
         "",
         "| case | k_c d | lambda_c / d | shear shells below k_c | Haff departure tau | "
         "<E>/E_Haff - 1 | flow/E_Haff | thermal/E_Haff - 1 | verdict |",
@@ -348,11 +431,26 @@ def _cluster_structure_section(results: dict, out: Path, figures: list) -> list[
 
 
 def _order_section(results: dict, out: Path, figures: list) -> list[str]:
-    """psi6_mean and the crystalline fraction against tau (analysis ``order``)."""
+    """psi6_mean (disks) or q6_mean (spheres) and the crystalline fraction against tau (analysis
+    ``order``)."""
     if "order" not in results:
         return []
     order = results["order"]
     o = order.options
+    if getattr(order, "order_parameter", "psi6") == "q6":
+        plots.save(plots_structure.plot_order(order), out / "order_q6.png")
+        figures.append(
+            (
+                "order_q6.png",
+                "Bond-orientational order of the spheres (Steinhardt, Nelson & Ronchetti, PRB 28 (1983) "
+                "784): mean local q6 (left; fcc 0.575, hcp 0.485, about 1/sqrt(n) for n random bonds) and "
+                f"the fraction of spheres with at least {o.get('min_neighbours', '?')} solid-like bonds, "
+                f"q6(i).q6(j) > {o.get('threshold', '?')} over the neighbours within "
+                f"{o.get('cutoff', '?')} d (right; ten Wolde, Ruiz-Montero & Frenkel, Faraday Discuss. "
+                "104 (1996) 93); standard-error bands over seeds.",
+            )
+        )
+        return []
     plots.save(plots_structure.plot_order(order), out / "order_psi6.png")
     figures.append(
         (
@@ -368,9 +466,38 @@ def _order_section(results: dict, out: Path, figures: list) -> list[str]:
     return []
 
 
-def _structure_snapshot_figures(directory: Path, ds, out: Path, figures: list) -> list[str]:
-    """Snapshots coloured by |psi6| and the coarse-grained velocity field, one run per restitution."""
+def _structure_snapshot_figures(
+    directory: Path, ds, out: Path, figures: list, dimension: int = 2
+) -> list[str]:
+    """Snapshots coloured by |psi6| (spheres: a slab coloured by q6) and the coarse-grained velocity
+    field, one run per restitution."""
     for rv, path in _snapshot_runs(directory, ds):
+        if dimension == 3:
+            fig = _psi6_snapshot_figure(path, f"q6: r = {rv:g}, run {path.stem[:12]}")
+            if fig is not None:
+                name = f"snapshots_q6_r{rv:g}.png"
+                plots.save(fig, out / name)
+                figures.append(
+                    (
+                        name,
+                        f"Spheres of the slab |z - L/2| < d coloured by q6 (r = {rv:g}, run "
+                        f"`{path.stem[:12]}`) at the taus of Fig. 1; grey: fewer solid-like bonds than "
+                        "the order probe's min_neighbours.",
+                    )
+                )
+            fig = _flow_field_figure(path, f"flow field (plane z = L/2): r = {rv:g}, run {path.stem[:12]}")
+            if fig is not None:
+                name = f"flow_field_r{rv:g}.png"
+                plots.save(fig, out / name)
+                figures.append(
+                    (
+                        name,
+                        f"Coarse-grained velocity field in the plane of boxes at z = L/2 (r = {rv:g}, run "
+                        f"`{path.stem[:12]}`): the z component of the vorticity in units of its rms "
+                        "(colour) and the in-plane velocity averaged over blocks of boxes (arrows).",
+                    )
+                )
+            continue
         fig = _psi6_snapshot_figure(path, f"|psi6|: r = {rv:g}, run {path.stem[:12]}")
         if fig is not None:
             name = f"snapshots_psi6_r{rv:g}.png"
@@ -482,7 +609,7 @@ def _collision_count_section(results: dict) -> list[str]:
 
 
 # ---- the TC-elastic fraction (Luding 2002, Sec. 2.3 and Sec. 3.4) ---------------------------------
-def _tc_fraction_section(results: dict, out: Path) -> list[str]:
+def _tc_fraction_section(results: dict, out: Path, dimension: int = 2) -> list[str]:
     """How small the fraction of collisions made elastic by the TC model stays."""
     if "tc_elastic" not in results:
         return []
@@ -497,7 +624,8 @@ def _tc_fraction_section(results: dict, out: Path) -> list[str]:
         "",
         'The paper: "only a very small number of particles will be affected by the TC model" (Sec. '
         "3.4). Measured: the fraction of the collisions of each sample interval that the TC model made "
-        "elastic (the time since the last collision of one of the two disks was at most tc), mean over "
+        f"elastic (the time since the last collision of one of the two {particles(dimension)} was at most "
+        "tc), mean over "
         "the seeds.",
         "",
         "| case | largest seed mean | at tau | largest single seed | of all collisions |",
@@ -520,7 +648,7 @@ def _tc_fraction_section(results: dict, out: Path) -> list[str]:
 
 
 # ---- velocity statistics against van Noije & Ernst (1998) ------------------------------------------
-def _velocity_section(results: dict, out: Path) -> list[str]:
+def _velocity_section(results: dict, out: Path, dimension: int = 2) -> list[str]:
     """Sonine a2, a3 against the homogeneous cooling state and P(c) against the Maxwellian."""
     if "velocity" not in results:
         return []
@@ -534,14 +662,24 @@ def _velocity_section(results: dict, out: Path) -> list[str]:
     departure = {}
     if "haff" in results:
         departure = {tuple(c.items()): float(d["departure_tau"].values) for c, d in results["haff"].per_case}
+    if dimension == 3:
+        defs = "a2 = <c^4>/(15/4) - 1, a3 = 1 + 3 a2 - <c^6>/(105/8) (3D)"
+        theory = "16(1 - r)(1 - 2r^2)/(81 - 17r + 30r^2(1 - r)) in 3D"
+        maxwell = "4c^2 exp(-c^2)/sqrt(pi)"
+        s2 = "S2(x) = x^2/2 - 5x/2 + 15/8"
+    else:
+        defs = "a2 = <c^4>/2 - 1, a3 = -<c^6>/6 + 3<c^4>/2 - 2 (2D)"
+        theory = "16(1 - r)(1 - 2r^2)/(57 - 25r + 30r^2(1 - r)) in 2D"
+        maxwell = "2c exp(-c^2)"
+        s2 = "S2(x) = x^2/2 - 2x + 1"
     lines = [
         "## Velocity distribution: Sonine coefficients",
         "",
-        "a2 = <c^4>/2 - 1, a3 = -<c^6>/6 + 3<c^4>/2 - 2 (2D) of the reduced velocity c = (v - u)/v_T. "
+        f"{defs} of the reduced velocity c = (v - u)/v_T. "
         f"Homogeneous-regime value: each seed's mean over the samples with {lo:g} <= tau <= {hi:g} "
         "(after the initial Maxwellian has relaxed, before clustering), then the mean over the seeds; "
         "+- its standard error over the seeds. Theory: the first Sonine approximation of van Noije & "
-        "Ernst, Granular Matter 1 (1998) 57, a2 = 16(1 - r)(1 - 2r^2)/(57 - 25r + 30r^2(1 - r)) in 2D "
+        f"Ernst, Granular Matter 1 (1998) 57, a2 = {theory} "
         "(a3 = 0); 'dev.' is (ours - theory) in standard errors.",
         "",
         f"| case | a2 ({lo:g} <= tau <= {hi:g}) | a2 theory | dev. | a3 | Haff departure tau |",
@@ -564,8 +702,8 @@ def _velocity_section(results: dict, out: Path) -> list[str]:
         "![velocity_distribution.png](velocity_distribution.png)",
         "",
         "P(c) of the reduced speed at selected tau (ensemble mean), log-linear to show the high-energy "
-        "tail, with the Maxwellian 2c exp(-c^2) and its first Sonine correction 2c exp(-c^2)[1 + a2 "
-        "S2(c^2)], S2(x) = x^2/2 - 2x + 1, with the theoretical a2; below, the ratio to the Maxwellian.",
+        f"tail, with the Maxwellian {maxwell} and its first Sonine correction {maxwell} [1 + a2 "
+        f"S2(c^2)], {s2}, with the theoretical a2; below, the ratio to the Maxwellian.",
         "",
     ]
     return lines
@@ -583,6 +721,8 @@ def report_campaign(directory) -> Path:
     write_analysis(results, directory / ANALYSIS_FILE)
     counts = realization_counts(ds)
     table = format_table(summary_rows(results), markdown=True, counts=counts)
+    dim = campaign_dimension(ds)
+    word = particles(dim)
 
     figures: list[tuple[str, str]] = []  # (file name, caption)
     for rv, path in _snapshot_runs(directory, ds):
@@ -590,15 +730,22 @@ def report_campaign(directory) -> Path:
         if fig is not None:
             name = f"fig1_snapshots_r{rv:g}.png"
             plots.save(fig, out / name)
-            figures.append(
-                (
-                    name,
+            if dim == 3:
+                caption = (
+                    f"Fig. 1 analogue for spheres (r = {rv:g}, run `{path.stem[:12]}`): top, the spheres "
+                    "of the slab |z - L/2| < d seen along z; bottom, the projection of all spheres onto "
+                    "the x-y plane; coloured by their collision rate over the window before the "
+                    "snapshot, log scale from 0.04 to 1 times t_E^-1(0) (the paper's 10-250 s^-1 "
+                    "relative to its t_E^-1(0) = 258 s^-1)."
+                )
+            else:
+                caption = (
                     f"Fig. 1 analogue (r = {rv:g}, run `{path.stem[:12]}`): disks "
                     "coloured by their collision rate over the sample interval before the "
                     "snapshot, log scale 10-250 s^-1 (paper: blue ~10, green-yellow ~50, "
-                    "red ~250 s^-1).",
+                    "red ~250 s^-1)."
                 )
-            )
+            figures.append((name, caption))
     if "haff" in results:
         plots.save(plots.plot_energy(results["haff"]), out / "fig2_energy.png")
         figures.append(
@@ -613,11 +760,19 @@ def report_campaign(directory) -> Path:
         )
     if "rdf" in results:
         plots.save(plots.plot_pair_correlation(results["rdf"]), out / "fig4_pair_correlation.png")
+        marks = (
+            "dotted lines at 1, sqrt(3), 2 (triangular order)."
+            if dim == 2
+            else "dotted lines at the fcc peaks "
+            + ", ".join(f"{x:.3f}" for x in FCC_PEAKS)
+            + ", dash-dot at the peaks of hcp only "
+            + ", ".join(f"{x:.3f}" for x in sorted(set(HCP_PEAKS) - set(FCC_PEAKS)))
+            + " (touching spheres; r/d)."
+        )
         figures.append(
             (
                 "fig4_pair_correlation.png",
-                "Fig. 4 analogue: ensemble-mean g(r/d) at "
-                "selected tau; dotted lines at 1, sqrt(3), 2 (triangular order).",
+                "Fig. 4 analogue: ensemble-mean g(r/d) at selected tau; " + marks,
             )
         )
     if "clusters" in results:
@@ -633,39 +788,59 @@ def report_campaign(directory) -> Path:
     if "pc" in results:
         figures += _collision_count_figures(results["pc"], out)
 
-    decay_figures, decay_lines = decay_exponent_section(results, out, counts)
+    decay_figures, decay_lines = decay_exponent_section(results, out, counts, dimension=dim)
     figures += decay_figures
     structure: list[str] = []  # beyond the paper (issue 11)
-    structure += _flow_section(results, out, figures)
+    structure += _flow_section(results, out, figures, dimension=dim)
     structure += _cluster_structure_section(results, out, figures)
     structure += _order_section(results, out, figures)
-    structure += _structure_snapshot_figures(directory, ds, out, figures)
+    structure += _structure_snapshot_figures(directory, ds, out, figures, dimension=dim)
 
     decay_rule = results["decay"].window_rule() if "decay" in results else "(no energy data)"
     now = _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
+    if dim == 3:
+        head = [
+            "Inelastic hard spheres in 3D. The paper is 2D: the numbers of its 2D system in the 'paper' "
+            "column are shown for orientation; the decay exponent is compared with the 3D "
+            "prediction of the clustering regime, E ~ t^(-d/2) = t^(-3/2) (Brito & Ernst, EPL 43 "
+            "(1998) 497; Nie, Ben-Naim & Chen, PRL 89 (2002) 204301).",
+            "",
+        ]
+        enskog = [
+            "- t_E^-1(0) = 24 nu g(nu) vbar0 / (sqrt(pi) d), Carnahan-Starling g(nu) = (1 - nu/2)/"
+            "(1 - nu)^3, vbar = sqrt(2K/(3Nm)); tau = (1 - r^2) t / (6 t_E(0)) and Haff's law "
+            "E = (1 + tau)^-2 (solver/scene.py).",
+        ]
+    else:
+        head = []
+        enskog = [
+            "- t_E^-1(0) = 8 nu g(nu) vbar0 / (sqrt(pi) d), g(nu) = (1 - 7nu/16)/(1 - nu)^2. For the "
+            "paper's parameters this gives 257.985 s^-1; the paper prints 258.05 (0.03 % higher, "
+            "probably rounding).",
+        ]
+    peaks = "" if dim == 2 else " The fcc and hcp peak positions are listed beside them."
     lines = [
         "# coolgas campaign report",
         "",
         f"Campaign directory `{directory.resolve().name}`, {ds.sizes['realization']} finished runs, "
         f"generated {now}. Reference: S. Luding, C. R. Physique 3 (2002) 153-161.",
         "",
+        *head,
         "## Our numbers beside the paper's",
         "",
         table,
         "## Definitions",
         "",
-        "- t_E^-1(0) = 8 nu g(nu) vbar0 / (sqrt(pi) d), g(nu) = (1 - 7nu/16)/(1 - nu)^2. For the "
-        "paper's parameters this gives 257.985 s^-1; the paper prints 258.05 (0.03 % higher, "
-        "probably rounding).",
+        *enskog,
         "- Haff departure: smallest tau from which |<E>/E_Haff - 1| exceeds the threshold at every "
         "later sample, interpolated in log tau (resolution: the sample grid); +- is the spread of "
         "the single-seed values.",
         f"- Decay exponent: least-squares slope of log <E> against log tau {decay_rule}; "
         "+- is the delete-one-seed jackknife error, 'fit' the least-squares error of the slope.",
         "- <M>: number-average cluster size N / (number of clusters); M_max: largest cluster; "
-        "bonds between disks closer than (1 + S) d (S = 0.1 unless the campaign sets it).",
+        f"bonds between {word} closer than (1 + S) d (S = 0.1 unless the campaign sets it).",
         "- g(r/d) peaks: local maxima (prominence >= 0.2) of the ensemble-mean g at the last tau, "
-        "parabola-refined.",
+        "parabola-refined." + peaks,
         "- P(C): binned maximum likelihood of Poisson (measured mean where the counting window is the "
         "sample interval, else fitted), Eq. (5) normalised over C = 0, 1, ... (fitted chi) and the free "
         "power law (C + c0)^-s; the crossover is the smallest tau from which Eq. (5) has the "
@@ -681,6 +856,6 @@ def report_campaign(directory) -> Path:
     if not figures:
         lines += ["(no figures: the campaign has none of the probes they need)", ""]
     lines += _collision_count_section(results)
-    lines += _tc_fraction_section(results, out)
-    lines += _velocity_section(results, out)
+    lines += _tc_fraction_section(results, out, dimension=dim)
+    lines += _velocity_section(results, out, dimension=dim)
     return atomic_write_text(out / layout.REPORT_FILE, "\n".join(lines))

@@ -1,5 +1,7 @@
 """Power law of the energy in the cluster-growth regime (S. Luding, C. R. Physique 3 (2002) 153-161,
-Sec. 3.1: exponents -0.920, -0.927, -0.941 for r = 0.9, 0.8, 0.6, +-0.002)."""
+Sec. 3.1: exponents -0.920, -0.927, -0.941 for r = 0.9, 0.8, 0.6, +-0.002, in 2D; the clustering regime
+is predicted to decay as E ~ t^(-d/2), t^(-3/2) for spheres: Brito & Ernst, Europhys. Lett. 43 (1998)
+497; Nie, Ben-Naim & Chen, Phys. Rev. Lett. 89 (2002) 204301)."""
 
 from __future__ import annotations
 
@@ -10,6 +12,7 @@ import numpy as np
 from solver.scene import haff_energy
 from study.analysis.base import Analysis, computed_property, result
 from study.analysis.curves import persistent_crossing
+from study.analysis.dimension import campaign_dimension, prediction_text
 from study.analysis.tables import PAPER, format_value
 from study.stats import nanmean, ols_slope
 
@@ -32,6 +35,8 @@ class DecayExponent(Analysis):
     """
 
     requires = {"energy": "energy"}
+    #: the campaign's dimension (set by prepare): in 3D the table compares with the prediction -d/2
+    dimension = 2
 
     def __init__(
         self,
@@ -71,6 +76,10 @@ class DecayExponent(Analysis):
             lo = f"tau = {self.tau_min:g}"
         hi = f"{self.end_fraction:g} of the last tau" if self.tau_max is None else f"tau = {self.tau_max:g}"
         return f"from {lo} to {hi}"
+
+    def prepare(self, ds):
+        self.dimension = campaign_dimension(ds)
+        return super().prepare(ds)
 
     def _window(self, tau, Em) -> tuple[float, float]:
         lo, hi = self.tau_min, self.tau_max
@@ -133,10 +142,13 @@ class DecayExponent(Analysis):
         lo, hi = self.case_value("tau_window_min", case), self.case_value("tau_window_max", case)
         r = case.get("restitution")
         paper = PAPER["decay_exponent"].get(round(float(r), 6)) if r is not None else None
+        ref = "-" if paper is None else f"{paper:.3f} +- {PAPER['decay_exponent_err']}"
+        if self.dimension != 2:  # the paper's exponents are 2D
+            ref = prediction_text(self.dimension)
         return [
             (
                 f"decay exponent (tau {format_value(lo)}-{format_value(hi)})",
                 f"{format_value(a, '.3f')} +- {format_value(e, '.3f')} (fit {format_value(fe, '.3f')})",
-                "-" if paper is None else f"{paper:.3f} +- {PAPER['decay_exponent_err']}",
+                ref,
             )
         ]

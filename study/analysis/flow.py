@@ -10,6 +10,7 @@ import numpy as np
 from solver.scene import haff_energy
 from study.analysis.base import Analysis, result
 from study.analysis.curves import choose_taus, persistent_crossing
+from study.analysis.dimension import campaign_dimension
 from study.analysis.tables import format_value
 from study.hydro import critical_wavelength, critical_wavenumber
 from study.stats import nanmean, sem
@@ -37,7 +38,9 @@ class FlowEnergy(Analysis):
     * ``flow_energy`` and ``thermal_energy`` (fractions of K(0), ``flow + thermal = E``) beside E and
       Haff's law ``E_Haff = (1 + tau)^-2`` (Luding 2002, Eq. (3));
     * the ensemble-mean transverse (shear) and longitudinal (sound) spectra at a few tau, also in units
-      of equipartition, ``spectrum / (E/2)`` (1 for a gas without flow), and S(k);
+      of equipartition, ``spectrum / (E/2)`` (1 for a gas without flow), and S(k); for spheres (3D
+      runs) equipartition is ``2E/3`` for the two shear components and ``E/3`` for sound
+      (:class:`solver.probes3d.FlowProbe3`);
     * the critical wavenumber k_c d and wavelength lambda_c / d of the shear instability of the
       homogeneous cooling state (:func:`study.hydro.critical_wavenumber`);
     * the test of the early departure: at the tau where ``|<E>/E_Haff - 1|`` first exceeds
@@ -68,8 +71,11 @@ class FlowEnergy(Analysis):
         self.threshold = float(threshold)
         self.taus = None if taus is None else tuple(float(t) for t in taus)
 
+    dimension = 2  # the campaign's, set by prepare()
+
     def prepare(self, ds):
         shared = super().prepare(ds)
+        self.dimension = campaign_dimension(ds)
         shared.haff = haff_energy(shared.tau)
         T = np.asarray(ds["transverse_spectrum"].transpose("realization", "tau", "wavenumber").values)
         finite = np.isfinite(T).any(axis=(0, 2))
@@ -91,7 +97,8 @@ class FlowEnergy(Analysis):
         dep = persistent_crossing(tau, np.abs(dev), self.threshold)
         nu = float(sub["packing_fraction"].values[0])
         r = float(sub["restitution"].values[0])
-        kc, lc = critical_wavenumber(nu, r), critical_wavelength(nu, r)
+        dim = self.dimension
+        kc, lc = critical_wavenumber(nu, r, dim), critical_wavelength(nu, r, dim)
         one = {"units": "1"}
         data = {
             "energy_mean": ("tau", Em, {**one, "long_name": "ensemble-mean E = K/K(0)"}),
@@ -143,6 +150,10 @@ class FlowEnergy(Analysis):
         }
         dims = ("flow_tau", "wavenumber")
         half = Em[pick][:, None] / 2.0
+        # equipartition per mode (solver/probes3d.py): E/2 each in 2D; 2E/3 (shear), E/3 (sound) in 3D
+        share = {"transverse": half, "longitudinal": half}
+        if dim == 3:
+            share = {"transverse": Em[pick][:, None] * (2.0 / 3.0), "longitudinal": Em[pick][:, None] / 3.0}
         for v, short, what in (
             ("transverse_spectrum", "transverse", "shear (transverse) spectrum"),
             ("longitudinal_spectrum", "longitudinal", "sound (longitudinal) spectrum"),
@@ -154,8 +165,12 @@ class FlowEnergy(Analysis):
             if short != "structure_factor":
                 data[f"{short}_equipartition"] = (
                     dims,
-                    m / half,
-                    {**one, "long_name": f"{what} / (<E>/2): mode energy in units of equipartition"},
+                    m / share[short],
+                    {
+                        **one,
+                        "long_name": f"{what} / ({'<E>/2' if dim == 2 else 'its 3D share of <E>'}): "
+                        "mode energy in units of equipartition",
+                    },
                 )
         coords = {
             "tau": tau,

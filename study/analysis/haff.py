@@ -10,6 +10,7 @@ import numpy as np
 from solver.scene import enskog_rate, haff_energy
 from study.analysis.base import Analysis, result
 from study.analysis.curves import persistent_crossing
+from study.analysis.dimension import campaign_dimension
 from study.analysis.tables import PAPER, format_value
 from study.stats import count_finite, nanmean, nanstd, sem
 
@@ -77,6 +78,7 @@ class HaffComparison(Analysis):
 
     def prepare(self, ds):
         shared = super().prepare(ds)
+        self.dimension = campaign_dimension(ds)  # tau and t_E(0) of the run files follow it (Scene)
         shared.haff = haff_energy(shared.tau)
         shared.haff_rate = interval_mean_haff_rate(shared.tau)
         return shared
@@ -135,6 +137,14 @@ class HaffComparison(Analysis):
         }
 
     def summary_rows(self, case):
+        if getattr(self, "dimension", 2) != 2:  # the paper's numbers are those of its 2D system
+            return [
+                (row[0], row[1], "- (the paper is 2D)" if i == 0 else f"{row[2]} (2D paper)")
+                for i, row in enumerate(self._summary_rows_2d(case))
+            ]
+        return self._summary_rows_2d(case)
+
+    def _summary_rows_2d(self, case):
         dep, spread = (self.case_value(v, case) for v in ("departure_tau", "departure_tau_spread"))
         ours = format_value(dep) + (
             f" +- {format_value(spread, '.2g')}" if format_value(spread) != "-" else ""

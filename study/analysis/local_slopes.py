@@ -13,6 +13,7 @@ import math
 import numpy as np
 
 from study.analysis.base import Analysis, computed_property, result
+from study.analysis.dimension import campaign_dimension, prediction_text
 from study.analysis.tables import PAPER, format_value
 from study.slopes import (
     DEFAULT_MIN_POINTS,
@@ -121,8 +122,12 @@ class LocalExponent(Analysis):
             f"{self.k:g} pooled seed errors, A the mean alpha over it, error by delete-one-seed jackknife"
         )
 
+    #: the campaign's dimension (set by prepare): in 3D the table compares with the prediction -d/2
+    dimension = 2
+
     def prepare(self, ds):
         self._pending = []  # (case, LocalSlopes, Plateau), filled by compute_case, stored by finish
+        self.dimension = campaign_dimension(ds)
         return super().prepare(ds)
 
     def compute_case(self, case, sub, shared):
@@ -150,6 +155,8 @@ class LocalExponent(Analysis):
         r = case.get("restitution")
         paper = PAPER["decay_exponent"].get(round(float(r), 6)) if r is not None else None
         paper_txt = "-" if paper is None else f"{paper:.3f} +- {PAPER['decay_exponent_err']}"
+        if self.dimension != 2:  # the paper's exponents are 2D
+            paper_txt = prediction_text(self.dimension)
         method = f"alpha(tau) flat within {pl.k:g} s.e., smoothing {self.width / _DECADE:.2g} decade"
         if not pl.found:
             return [(f"local-slope plateau ({method})", f"none: {pl.reason}", paper_txt)]

@@ -1,5 +1,7 @@
-"""Bond-orientational order psi6 against tau: the crystalline cores of S. Luding, C. R. Physique 3
-(2002) 153-161, Fig. 3, made quantitative (probe ``order``, :class:`solver.probes_structure.OrderProbe`)."""
+"""Bond-orientational order against tau: the crystalline cores of S. Luding, C. R. Physique 3 (2002)
+153-161, Fig. 3, made quantitative (probe ``order``): psi6 of disks
+(:class:`solver.probes_structure.OrderProbe`) or, for spheres, Steinhardt's q6 with the q6.q6 bond
+criterion (:class:`solver.probes3d.OrderProbe3`)."""
 
 from __future__ import annotations
 
@@ -21,6 +23,11 @@ class BondOrder(Analysis):
     ensemble's ``crystalline_fraction`` (the probe options of the runs) and kept as attributes of the
     results. Summary numbers: the values at the last tau with data and the maximum of the crystalline
     fraction with its tau.
+
+    Spheres (3D runs, variables ``q6_mean``, ``q6_global``): the same with Steinhardt's q6 (Steinhardt,
+    Nelson & Ronchetti, Phys. Rev. B 28 (1983) 784) in place of psi6, results ``q6_mean``, ``q6_global``,
+    and the crystalline fraction of spheres with at least ``min_neighbours`` solid-like bonds
+    (q6.q6 > threshold; ten Wolde, Ruiz-Montero & Frenkel, Faraday Discuss. 104 (1996) 93).
     """
 
     requires = {"psi6_mean": "order", "crystalline_fraction": "order"}
@@ -28,11 +35,37 @@ class BondOrder(Analysis):
     #: probe variable -> short name of its results
     SHORT = {"psi6_mean": "psi6_mean", "psi6_global": "psi6_global", "crystalline_fraction": "crystalline"}
 
+    #: the same for spheres (3D runs)
+    SHORT_3D = {"q6_mean": "q6_mean", "q6_global": "q6_global", "crystalline_fraction": "crystalline"}
+    REQUIRES_3D = {"q6_mean": "order", "crystalline_fraction": "order"}
+    #: "psi6" (disks) or "q6" (spheres): set by prepare() from the variables of the ensemble
+    order_parameter = "psi6"
+
     psi6 = result("psi6_mean", "Ensemble-mean psi6_mean(tau) per case.")
+    q6 = result("q6_mean", "Ensemble-mean q6_mean(tau) per case (spheres).")
+
+    def missing(self, ds):
+        if "q6_mean" in ds:
+            return [v for v in self.REQUIRES_3D if v not in ds]
+        return super().missing(ds)
+
+    def check(self, ds):
+        if "q6_mean" in ds:
+            self.requires = self.REQUIRES_3D
+        super().check(ds)
+
+    @property
+    def local_name(self) -> str:
+        """The result of the mean local order: ``psi6_mean`` or ``q6_mean``."""
+        return f"{self.order_parameter}_mean"
+
     crystalline = result("crystalline", "Ensemble-mean crystalline_fraction(tau) per case.")
 
     def prepare(self, ds):
         shared = super().prepare(ds)
+        if "q6_mean" in ds:
+            self.order_parameter = "q6"
+            self.SHORT = self.SHORT_3D
         a = ds["crystalline_fraction"].attrs
         shared.options = {
             k: a[k] for k in ("threshold", "min_neighbours", "cutoff") if k in a and np.ndim(a[k]) == 0
@@ -94,12 +127,16 @@ class BondOrder(Analysis):
 
     def summary_rows(self, case):
         o = self.options
-        crit = f"|psi6| > {o.get('threshold', '?')}, >= {o.get('min_neighbours', '?')} neighbours"
+        if self.order_parameter == "q6":
+            crit = f">= {o.get('min_neighbours', '?')} bonds with q6.q6 > {o.get('threshold', '?')}"
+        else:
+            crit = f"|psi6| > {o.get('threshold', '?')}, >= {o.get('min_neighbours', '?')} neighbours"
         v = self.case_value
+        loc = self.local_name
         return [
             (
-                f"psi6_mean, crystalline fraction ({crit}) at tau = {format_value(v('last_tau', case))}",
-                f"{format_value(v('psi6_mean_last', case))}, {format_value(v('crystalline_last', case))}",
+                f"{loc}, crystalline fraction ({crit}) at tau = {format_value(v('last_tau', case))}",
+                f"{format_value(v(loc + '_last', case))}, {format_value(v('crystalline_last', case))}",
                 "crystalline cores late (Fig. 3)",
             ),
             (

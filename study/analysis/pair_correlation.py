@@ -10,6 +10,7 @@ import numpy as np
 
 from study.analysis.base import Analysis, result
 from study.analysis.curves import choose_taus
+from study.analysis.dimension import campaign_dimension, crystal_peaks_text
 from study.analysis.tables import PAPER, format_value
 from study.stats import nanmean, sem
 
@@ -76,8 +77,12 @@ class PairCorrelation(Analysis):
     peaks = result("peaks", "First peak positions in d (case dims, g_tau, peak).")
     late_peaks = result("late_peaks", "First peak positions at the last tau with data (case dims, peak).")
 
+    #: the campaign's dimension (set by prepare); in 3D the table lists the fcc/hcp peak positions
+    dimension = 2
+
     def prepare(self, ds):
         shared = super().prepare(ds)
+        self.dimension = campaign_dimension(ds)
         shared.sep = np.asarray(ds["separation"].values, dtype=float)
         g_all = ds["g"].transpose("realization", "tau", "separation").values.astype(float)
         finite = np.any(np.isfinite(g_all).all(axis=2), axis=0)
@@ -120,6 +125,6 @@ class PairCorrelation(Analysis):
             (
                 f"g(r/d) peaks at tau {format_value(self.case_value('late_tau', case))}",
                 ", ".join(format_value(p, ".3f") for p in pk),
-                PAPER["g_peaks"],
+                PAPER["g_peaks"] if self.dimension == 2 else crystal_peaks_text(),
             )
         ]

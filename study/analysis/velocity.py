@@ -1,6 +1,7 @@
 """Velocity statistics beyond the paper: the Sonine coefficients a2, a3 of the distribution of the
-reduced velocity c = v / v_T and the reduced-speed distribution P(c), against the 2D kinetic theory of
-the homogeneous cooling state (T. P. C. van Noije and M. H. Ernst, Granular Matter 1 (1998) 57)."""
+reduced velocity c = v / v_T and the reduced-speed distribution P(c), against the kinetic theory of
+the homogeneous cooling state in 2D or 3D (T. P. C. van Noije and M. H. Ernst, Granular Matter 1 (1998)
+57). The Sonine polynomials and the Maxwellian depend on the dimension d (default 2)."""
 
 from __future__ import annotations
 
@@ -12,6 +13,7 @@ import numpy as np
 from solver.probes import sonine_a2_theory
 from study.analysis.base import Analysis, result
 from study.analysis.curves import DEFAULT_TAUS, choose_taus
+from study.analysis.dimension import campaign_dimension
 from study.analysis.tables import format_value
 from study.stats import count_finite, nanmean, sem
 
@@ -22,30 +24,40 @@ from study.stats import count_finite, nanmean, sem
 HOMOGENEOUS_WINDOW = (0.5, 5.0)
 
 
-def sonine_s2(x):
-    """Second Sonine polynomial in 2D, ``S2(x) = x^2/2 - 2 x + 1`` (x = c^2; Laguerre L_2)."""
+def sonine_s2(x, d: int = 2):
+    """Second Sonine polynomial ``S2(x) = x^2/2 - (d + 2) x/2 + d (d + 2)/8`` (x = c^2; the generalised
+    Laguerre polynomial L_2^(d/2 - 1)): in 2D ``x^2/2 - 2 x + 1``, in 3D ``x^2/2 - 5 x/2 + 15/8``."""
     x = np.asarray(x, dtype=float)
-    return 0.5 * x * x - 2.0 * x + 1.0
+    if d == 2:
+        return 0.5 * x * x - 2.0 * x + 1.0
+    return 0.5 * x * x - 0.5 * (d + 2) * x + d * (d + 2) / 8.0
 
 
-def sonine_s3(x):
-    """Third Sonine polynomial in 2D, ``S3(x) = -x^3/6 + 3 x^2/2 - 3 x + 1`` (x = c^2; Laguerre L_3)."""
+def sonine_s3(x, d: int = 2):
+    """Third Sonine polynomial ``S3(x) = -x^3/6 + (d + 4) x^2/4 - (d + 2)(d + 4) x/8 + d (d + 2)(d + 4)/48``
+    (x = c^2; L_3^(d/2 - 1)): in 2D ``-x^3/6 + 3 x^2/2 - 3 x + 1``."""
     x = np.asarray(x, dtype=float)
-    return -(x**3) / 6.0 + 1.5 * x * x - 3.0 * x + 1.0
+    if d == 2:
+        return -(x**3) / 6.0 + 1.5 * x * x - 3.0 * x + 1.0
+    return -(x**3) / 6.0 + 0.25 * (d + 4) * x * x - (d + 2) * (d + 4) * x / 8.0 + d * (d + 2) * (d + 4) / 48.0
 
 
-def maxwell_speed_pdf(c):
-    """The 2D Maxwellian of the reduced speed, ``P(c) = 2 c exp(-c^2)`` (normalised on c >= 0)."""
+def maxwell_speed_pdf(c, d: int = 2):
+    """The Maxwellian of the reduced speed, ``P(c) = 2 c^(d-1) exp(-c^2) / Gamma(d/2)`` (normalised on
+    c >= 0): ``2 c exp(-c^2)`` in 2D, ``4 c^2 exp(-c^2) / sqrt(pi)`` in 3D."""
     c = np.asarray(c, dtype=float)
-    return 2.0 * c * np.exp(-c * c)
+    if d == 2:
+        return 2.0 * c * np.exp(-c * c)
+    return 2.0 * c ** (d - 1) * np.exp(-c * c) / math.gamma(d / 2.0)
 
 
-def sonine_speed_pdf(c, a2: float, a3: float = 0.0):
-    """The Sonine expansion of the speed distribution in 2D, ``2 c exp(-c^2) [1 + a2 S2(c^2) +
-    a3 S3(c^2)]`` (van Noije & Ernst 1998; normalised, with <c^2> = 1, for any a2, a3)."""
+def sonine_speed_pdf(c, a2: float, a3: float = 0.0, d: int = 2):
+    """The Sonine expansion of the speed distribution, ``P_M(c) [1 + a2 S2(c^2) + a3 S3(c^2)]`` with
+    the Maxwellian of :func:`maxwell_speed_pdf` (van Noije & Ernst 1998; normalised, with
+    <c^2> = d/2, for any a2, a3)."""
     c = np.asarray(c, dtype=float)
     x = c * c
-    return maxwell_speed_pdf(c) * (1.0 + a2 * sonine_s2(x) + a3 * sonine_s3(x))
+    return maxwell_speed_pdf(c, d) * (1.0 + a2 * sonine_s2(x, d) + a3 * sonine_s3(x, d))
 
 
 class VelocityDistribution(Analysis):
@@ -55,8 +67,9 @@ class VelocityDistribution(Analysis):
     ``a2_homogeneous``, ``a3_homogeneous``: the homogeneous-regime values, each seed's mean over the
     samples with ``tau_window[0] <= tau <= tau_window[1]``, then the mean over the seeds (error: the
     standard error over the seeds, since samples of one run are correlated). ``a2_theory`` is
-    :func:`solver.probes.sonine_a2_theory` (van Noije & Ernst 1998, first Sonine approximation, d = 2)
-    at the case's restitution; ``a2_deviation`` = (a2_homogeneous - a2_theory) / a2_homogeneous_sem.
+    :func:`solver.probes.sonine_a2_theory` (van Noije & Ernst 1998, first Sonine approximation, d the
+    campaign's dimension, :func:`study.analysis.dimension.campaign_dimension`) at the case's
+    restitution; ``a2_deviation`` = (a2_homogeneous - a2_theory) / a2_homogeneous_sem.
     The first Sonine approximation takes a3 = 0.
 
     ``distribution``: the ensemble-mean P(c) at chosen tau (coordinate ``velocity_tau``), to compare
@@ -75,6 +88,7 @@ class VelocityDistribution(Analysis):
 
     requires = {"sonine_a2": "velocity", "sonine_a3": "velocity", "velocity_distribution": "velocity"}
     keep_attributes = True  # units and long_name reach analysis.nc
+    dimension = 2  # the campaign's, set by prepare()
 
     def __init__(
         self,
@@ -105,6 +119,8 @@ class VelocityDistribution(Analysis):
         shared.speed = np.asarray(ds["reduced_speed"].values, dtype=float)
         lo, hi = self.tau_window
         shared.window = (shared.tau >= lo) & (shared.tau <= hi)
+        shared.dimension = campaign_dimension(ds)
+        self.dimension = shared.dimension
         return shared
 
     def compute_case(self, case, sub, shared):
@@ -120,7 +136,8 @@ class VelocityDistribution(Analysis):
         for name, A in (("a2", A2), ("a3", A3)):
             per_seed = nanmean(A[:, w], axis=1) if w.any() else np.full(A.shape[0], np.nan)
             hom[name] = (float(nanmean(per_seed)), float(sem(per_seed)), int(count_finite(per_seed)))
-        theory = sonine_a2_theory(float(case["restitution"]), 2) if "restitution" in case else math.nan
+        dim = shared.dimension
+        theory = sonine_a2_theory(float(case["restitution"]), dim) if "restitution" in case else math.nan
         a2h, a2s, n_seeds = hom["a2"]
         with np.errstate(invalid="ignore", divide="ignore"):
             dev = (a2h - theory) / a2s if a2s > 0 else math.nan
@@ -147,7 +164,10 @@ class VelocityDistribution(Analysis):
             "a2_theory": (
                 (),
                 theory,
-                {**one, "long_name": "a2 of the homogeneous cooling state, van Noije & Ernst (1998), 2D"},
+                {
+                    **one,
+                    "long_name": f"a2 of the homogeneous cooling state, van Noije & Ernst (1998), {dim}D",
+                },
             ),
             "a2_deviation": (
                 (),
