@@ -355,15 +355,14 @@ def plot_snapshots3d(
         )
         coll.set_array(np.ma.masked_invalid(r[sel]))
         top.add_collection(coll)
-        top.set_title(
-            rf"$\tau$ = {taus[i]:.3g}: slab $|z - L/2| < {slab / diameter:.3g}\,d/2$", fontsize="small"
-        )
+        half = 0.5 * slab / diameter
+        top.set_title(rf"$\tau$ = {taus[i]:.3g}: slab $|z - L/2| < {half:.3g}\,d$", fontsize="small")
         order = np.argsort(z[ok])  # the spheres on top (large z) drawn last
         bot.scatter(
             x[ok][order],
             y[ok][order],
             c=np.ma.masked_invalid(r[ok][order]),
-            s=0.3,
+            s=float(np.clip(3e4 / max(1, int(ok.sum())), 0.3, 4.0)),
             cmap=cmap,
             norm=norm,
             linewidths=0,
