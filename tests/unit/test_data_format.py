@@ -13,6 +13,11 @@ of docs/data-format.md are parsed and compared with the files in both directions
 * ensemble.nc keeps exactly the run-file attributes on which all merged runs agree.
 
 A probe or writer that adds a variable or attribute without documenting it makes this test fail.
+
+A third campaign of spheres (``dimension = 3``, every probe) checks the 3D forms: a 3D run file is
+compared with the run tables overlaid by the ``-3d`` tables of the section on spheres (a row there
+replaces the row of the same name; a row ``absent`` removes it), and every row of the ``-3d`` tables
+must occur in its 3D files.
 """
 
 from __future__ import annotations
@@ -61,6 +66,28 @@ collisions = 1e9
 interval = 0.0
 """
 MAIN_SPEC = MAIN_SPEC_TEMPLATE.replace("{names}", ", ".join(f'"{p}"' for p in ALL_PROBES))
+
+
+SPHERES_SPEC = """
+[campaign]
+name = "spheres"
+[scene]
+dimension = 3
+n_particles = 500
+packing_fraction = 0.25
+equilibrate = 5
+restitution = 0.8
+[sampling]
+tau_min = 0.1
+tau_max = 10.0
+samples = 5
+[probes]
+names = [{names}]
+[probes.snapshot]
+taus = [1.0, 10.0]
+[probes.order]
+taus = [1.0]
+""".replace("{names}", ", ".join(f'"{p}"' for p in ALL_PROBES))
 
 
 def _poly_spec() -> str:
@@ -135,6 +162,19 @@ def documented(name: str) -> dict[str, dict[str, str]]:
     return out
 
 
+def documented_run(kind: str, dimension: int) -> dict[str, dict[str, str]]:
+    """The run table ``kind`` for a run file of ``dimension``: in 3D overlaid by the ``-3d`` table."""
+    doc = documented(f"run-{kind}")
+    if dimension == 3:
+        for n, row in documented(f"run-{kind}-3d").items():
+            if row["present"] == "absent":
+                assert n in doc, f"{DOC.name} table run-{kind}-3d: {n!r} is absent, but not a 2D row"
+                doc.pop(n)
+            else:
+                doc[n] = row
+    return doc
+
+
 def required(row: dict[str, str], probes: set[str]) -> bool | None:
     """True: must be present; False: must be absent (a probe not asked for); None: optional."""
     when = row["present"]
@@ -178,13 +218,14 @@ def campaigns(tmp_path_factory):
     with pytest.MonkeyPatch.context() as mp:
         mp.setenv("COOLGAS_MPI", "0")
         out = {}
-        for name, spec in (("main", MAIN_SPEC), ("poly", _poly_spec())):
+        for name, spec in (("main", MAIN_SPEC), ("poly", _poly_spec()), ("spheres", SPHERES_SPEC)):
             path = base / f"{name}.toml"
             path.write_text(spec)
             out[name] = base / name
             assert cli.main(["run", str(path), "--out", str(out[name]), "--in-process", "--no-progress"]) == 0
         assert cli.main(["merge", str(out["main"])]) == 0
         assert cli.main(["analyze", str(out["main"])]) == 0
+        assert cli.main(["analyze", str(out["spheres"])]) == 0
     return out
 
 
@@ -198,12 +239,13 @@ def run_files(campaigns) -> list[Path]:
 
 def check_run_file(path: Path, seen: set[str] | None = None) -> list[str]:
     """Differences between one run file and the run tables (names found are added to ``seen``)."""
-    dims_doc, vars_doc, attrs_doc = (
-        documented(f"run-{t}") for t in ("dimensions", "variables", "attributes")
-    )
     problems = []
     seen = set() if seen is None else seen
     with _open(path) as ds:
+        dimension = int(ds.getncattr("dimension")) if "dimension" in ds.ncattrs() else 2
+        dims_doc, vars_doc, attrs_doc = (
+            documented_run(t, dimension) for t in ("dimensions", "variables", "attributes")
+        )
         probes = _probes_of(ds)
         for kind, doc, found in (
             ("dimension", dims_doc, set(ds.dimensions)),
@@ -264,6 +306,10 @@ def test_documented_tables_are_well_formed():
         "analysis-dimensions",
         "analysis-variables",
         "analysis-attributes",
+        "run-dimensions-3d",
+        "run-variables-3d",
+        "run-attributes-3d",
+        "analysis-variables-3d",
     ):
         for name, row in documented(table).items():
             assert row["present"], f"{table}: {name} has no 'present when'"
@@ -284,6 +330,24 @@ def test_run_files_match_the_documentation(campaigns):
     ):
         for n, row in documented(f"run-{table}").items():
             assert f"{kind}:{n}" in seen, f"documented {kind} {n!r} ({row['present']}) is in no run file"
+
+
+def test_3d_run_files_match_the_documentation(campaigns):
+    files = sorted((campaigns["spheres"] / "runs").glob("*.nc"))
+    assert len(files) == 1
+    seen: set[str] = set()
+    problems = [p for f in files for p in check_run_file(f, seen)]
+    assert not problems, "\n".join(problems)
+    for kind, table in (
+        ("dimension", "dimensions"),
+        ("variable", "variables"),
+        ("global attribute", "attributes"),
+    ):
+        for n, row in documented(f"run-{table}-3d").items():
+            if row["present"] != "absent":
+                assert f"{kind}:{n}" in seen, (
+                    f"documented 3D {kind} {n!r} ({row['present']}) is in no 3D file"
+                )
 
 
 def test_an_undocumented_variable_is_caught(campaigns, tmp_path):
@@ -393,3 +457,22 @@ def test_analysis_matches_the_documentation(campaigns):
         from study.analysis import ANALYSES
 
         assert set(str(ds.getncattr("analyses")).split(", ")) == set(ANALYSES)
+
+
+def test_3d_analysis_matches_the_documentation(campaigns):
+    """analysis.nc of spheres: the analysis table overlaid by analysis-variables-3d."""
+    doc = documented("analysis-variables")
+    for n, row in documented("analysis-variables-3d").items():
+        if row["present"] == "absent":
+            doc.pop(n)
+        else:
+            doc[n] = row
+    with _open(campaigns["spheres"] / "analysis.nc") as ds:
+        found = set(ds.variables) - set(ds.dimensions)
+        assert found <= set(doc), f"undocumented 3D analysis variables: {sorted(found - set(doc))}"
+        for n, row in documented("analysis-variables-3d").items():
+            if row["present"] == "absent":
+                assert n not in ds.variables, n
+            else:
+                assert n in ds.variables, f"documented 3D analysis variable {n!r} missing"
+                assert _units(ds.variables[n]) == row["units"], n
