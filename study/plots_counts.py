@@ -123,7 +123,8 @@ def plot_speed_distribution(vel) -> Figure:  # noqa: F821
         floor = 0.3 * float(pos.min()) if pos.size else 1e-6  # a third of one particle's density
         top.set(yscale="log", ylim=(floor, 2.0), xlabel=r"$c = |v - u|/v_T$", ylabel=r"$P(c)$")
         top.set_title(case_label(case, var), fontsize="small")
-        bot.set(yscale="log", ylim=(0.1, 30.0), xlabel=r"$c$", ylabel=r"$P(c)$ / " + mlabel)
+        ratio = r"$P(c) / (2c\,e^{-c^2})$" if dim == 2 else r"$P(c) / (4c^2 e^{-c^2}/\sqrt{\pi})$"
+        bot.set(yscale="log", ylim=(0.1, 30.0), xlabel=r"$c$", ylabel=ratio)
         top.legend(fontsize="x-small")
         for a in (top, bot):
             a.grid(True, which="major", alpha=0.3)

@@ -702,7 +702,7 @@ def _velocity_section(results: dict, out: Path, dimension: int = 2) -> list[str]
         "![velocity_distribution.png](velocity_distribution.png)",
         "",
         "P(c) of the reduced speed at selected tau (ensemble mean), log-linear to show the high-energy "
-        f"tail, with the Maxwellian {maxwell} and its first Sonine correction {maxwell} [1 + a2 "
+        f"tail, with the Maxwellian {maxwell} and its first Sonine correction {maxwell}[1 + a2 "
         f"S2(c^2)], {s2}, with the theoretical a2; below, the ratio to the Maxwellian.",
         "",
     ]
