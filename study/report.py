@@ -261,8 +261,8 @@ def _matching_snapshots(run, order_tau_var: str):
 
 def _q6_slab_figure(run, title: str, slab_diameters: float = 2.0):
     """Spheres of the slab ``|z - L/2| < slab_diameters d / 2`` coloured by q6 (Steinhardt), at the taus
-    where the snapshot and order probes both kept a field; spheres with fewer solid-like bonds than
-    ``min_neighbours`` grey."""
+    where the snapshot and order probes both kept a field; spheres with fewer neighbours within the
+    cutoff than ``min_neighbours`` grey (the q6 of a few bonds is large and says little)."""
     pairs = _matching_snapshots(run, "order_snapshot_tau")
     if not pairs:
         return None
@@ -271,13 +271,13 @@ def _q6_slab_figure(run, title: str, slab_diameters: float = 2.0):
     z = np.asarray(run["snapshot_z"].values[i], dtype=float)
     sel = np.abs(z - 0.5 * L) < 0.5 * slab_diameters * d
     q = np.asarray(run["q6_snapshot"].values[j], dtype=float)
-    if "q6_snapshot_bonds" in run:
+    if "q6_snapshot_neighbours" in run:
         mn = (
             int(run["crystalline_fraction"].attrs.get("min_neighbours", 7))
             if "crystalline_fraction" in run
             else 7
         )
-        q = np.where(run["q6_snapshot_bonds"].values[j] >= mn, q, np.nan)
+        q = np.where(run["q6_snapshot_neighbours"].values[j] >= mn, q, np.nan)
     xs = np.where(sel, run["snapshot_x"].values[i], np.nan)
     ys = np.where(sel, run["snapshot_y"].values[i], np.nan)
     st = np.asarray(run["snapshot_tau"].values, dtype=float)
@@ -481,8 +481,9 @@ def _structure_snapshot_figures(
                     (
                         name,
                         f"Spheres of the slab |z - L/2| < d coloured by q6 (r = {rv:g}, run "
-                        f"`{path.stem[:12]}`) at the taus of Fig. 1; grey: fewer solid-like bonds than "
-                        "the order probe's min_neighbours.",
+                        f"`{path.stem[:12]}`) at the taus of Fig. 1; grey: fewer neighbours within the "
+                        "cutoff than the order probe's min_neighbours (q6 of a few bonds is large and "
+                        "says little).",
                     )
                 )
             fig = _flow_field_figure(path, f"flow field (plane z = L/2): r = {rv:g}, run {path.stem[:12]}")

@@ -163,6 +163,15 @@ def test_make_probes_dispatches_on_the_dimension_and_2d_is_untouched():
     assert [type(p) for p in p3] == [PROBES_3D[n] for n in names]
 
 
+def test_make_probes_refuses_a_3d_scene_for_a_probe_without_a_3d_form(monkeypatch):
+    import solver.probes3d as p3
+
+    monkeypatch.delitem(p3.PROBES_3D, "flow")
+    with pytest.raises(ValueError, match=r"probe 'flow' has no form in dimension 3"):
+        make_probes(["energy", "flow"], _scene3(2000))
+    assert [p.name for p in make_probes(["energy", "flow"], Scene(n_particles=400))] == ["energy", "flow"]
+
+
 def test_a_probe_without_a_3d_form_is_refused_by_name():
     scene = _scene3(400)
     with pytest.raises(ValueError, match=r"probe 'rdf' has no form in dimension 3"):
