@@ -7,19 +7,49 @@ dimensions has it per run, and an analysis of such an ensemble is refused (its c
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 #: Words of the report that follow the dimension.
 PARTICLE_WORD = {2: "disk", 3: "sphere"}
 
 
+def _dimensions_from_t_E0(ds) -> set[int] | None:
+    """The dimension of each realization recognised from its ``t_E0`` (the Enskog time of the 2D and
+    the 3D formula differ by far more than round-off), or None when the coordinates needed are absent
+    or a value matches neither (polydisperse scenes use the mean diameter)."""
+    from solver.scene import enskog_rate
+
+    coords = getattr(ds, "coords", {})
+    if not all(k in coords for k in ("t_E0", "packing_fraction", "vbar0", "diameter")):
+        return None
+    found = set()
+    cols = (
+        np.atleast_1d(np.asarray(ds[k].values, dtype=float))
+        for k in ("t_E0", "packing_fraction", "vbar0", "diameter")
+    )
+    for t, nu, vbar, d in zip(*cols, strict=True):
+        match = [dim for dim in (2, 3) if math.isclose(1.0 / t, enskog_rate(nu, vbar, d, dim), rel_tol=1e-9)]
+        if len(match) != 1:
+            return None
+        found.add(match[0])
+    return found
+
+
 def campaign_dimension(ds) -> int:
     """2 or 3: the ``dimension`` of every run of the ensemble ``ds`` (a shared attribute, a per-run
-    coordinate or variable, or absent: 2). ValueError for a mix of dimensions or another value."""
+    coordinate or variable, or absent: 2). ValueError for a mix of dimensions or another value.
+
+    Without the attribute (the ensemble keeps only the attributes on which all runs agree, so a
+    campaign that mixes dimensions loses it) the dimension of each run is recognised from its
+    ``t_E0``, so that a mix is refused rather than read as 2D."""
     if "dimension" in getattr(ds, "coords", {}) or "dimension" in getattr(ds, "data_vars", {}):
         values = np.unique(np.asarray(ds["dimension"].values).ravel())
+    elif "dimension" in ds.attrs:
+        values = np.atleast_1d(np.asarray(ds.attrs["dimension"])).ravel()
     else:
-        values = np.atleast_1d(np.asarray(ds.attrs.get("dimension", 2))).ravel()
+        values = sorted(_dimensions_from_t_E0(ds) or {2})
     dims = sorted({int(v) for v in values})
     if len(dims) != 1 or dims[0] not in (2, 3):
         raise ValueError(

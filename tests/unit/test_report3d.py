@@ -92,6 +92,20 @@ def test_campaign_dimension_reads_the_runs_and_refuses_a_mix():
     mixed = xr.Dataset(coords={"dimension": ("realization", [2, 3])})
     with pytest.raises(ValueError, match="one dimension"):
         campaign_dimension(mixed)
+    # without the attribute (an ensemble of mixed runs drops it) the runs' t_E0 tell the dimensions
+    from solver.scene import Scene
+
+    s2, s3 = Scene(n_particles=100), Scene(n_particles=100, dimension=3)
+    coords = {
+        "t_E0": ("realization", [s2.t_E0, s3.t_E0]),
+        "packing_fraction": ("realization", [0.25, 0.25]),
+        "vbar0": ("realization", [s2.vbar0, s3.vbar0]),
+        "diameter": ("realization", [s2.diameter, s3.diameter]),
+    }
+    with pytest.raises(ValueError, match=r"dimension \[2, 3\]"):
+        campaign_dimension(xr.Dataset(coords=coords))
+    only3 = xr.Dataset(coords={k: ("realization", v[1][1:]) for k, v in coords.items()})
+    assert campaign_dimension(only3) == 3
     assert decay_prediction(3) == 1.5 and decay_prediction(2) == 1.0
 
 
