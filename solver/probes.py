@@ -918,8 +918,9 @@ def make_probes(
     resolved = resolve_options(names, options)
     if getattr(scene, "dimension", 2) != 2:
         # 3D: the probes of solver/probes3d.py; a probe without a 3D form is refused by name
-        from solver.probes3d import PROBES_3D, check_dimension
+        from solver.probes3d import check_dimension, forms_3d
 
-        check_dimension(names, scene)
-        return [PROBES_3D[n](scene, resolved[n]) for n in names]
+        classes = forms_3d(_PROBE_CLASSES)
+        check_dimension(names, scene, classes)
+        return [classes[n](scene, resolved[n]) for n in names]
     return [_PROBE_CLASSES[n](scene, resolved[n]) for n in names]

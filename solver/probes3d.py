@@ -2,7 +2,7 @@
 
 Each 3D probe is the 2D probe of the same name (:mod:`solver.probes`, :mod:`solver.probes_structure`)
 with the geometry that depends on the dimension replaced; options, validation, state and the layout of
-the variables are the 2D ones unless stated here. :data:`PROBES_3D` maps every probe name that has a 3D
+the variables are the 2D ones unless stated here. :func:`forms_3d` maps every probe name that has a 3D
 form to its class; a probe missing from it refuses a 3D scene (:func:`check_dimension`).
 
 * ``energy``, ``collision_counts``: the 2D classes (nothing in them depends on the dimension; the P(C)
@@ -21,18 +21,12 @@ from __future__ import annotations
 
 import functools
 import math
+from collections.abc import Mapping
 
 import numpy as np
 
-from solver.probes import (
-    CollisionCountProbe,
-    EnergyProbe,
-    PairCorrelationProbe,
-    SnapshotProbe,
-    VelocityProbe,
-    _wrapped_positions,
-)
-from solver.probes_structure import ClusterProbe, FlowProbe, OrderProbe, _Snapshots
+from solver.neighbours import wrapped as _wrapped_positions  # positions folded into [0, L)
+from solver.probes_structure import ClusterProbe, FlowProbe, OrderProbe
 
 
 def dimension_of(scene) -> int:
@@ -52,63 +46,6 @@ class ClusterProbe3(ClusterProbe):
 
         x = _wrapped_positions(positions, self._L)
         return neighbours3d.cluster_sizes3(x, self._L, self._d, self._S)
-
-
-# ---- rdf -----------------------------------------------------------------------------------------------
-class PairCorrelationProbe3(PairCorrelationProbe):
-    """Pair correlation ``g(r/d)`` of spheres (Luding 2002, Sec. 3.2, in 3D).
-
-    Pair counts per bin of the minimum-image distance (kernel :func:`solver.neighbours3d.pair_counts3`)
-    over the ideal-gas count of the spherical shell, ``N (N - 1)/2 * (4 pi / 3) (r_hi^3 - r_lo^3) / L^3``
-    (the shell volume ``4 pi r^2 dr`` times the number density, per particle). Requires
-    ``r_max d < L / 2``."""
-
-    def __init__(self, scene, options):
-        super().__init__(scene, options)
-        from solver import neighbours3d  # noqa: F401
-
-        n = scene.n_particles
-        shell = (4.0 * math.pi / 3.0) * np.diff(self._edges**3) * self._d**3
-        self._ideal = 0.5 * n * (n - 1) * shell / self._L**3
-
-    def pair_correlation(self, positions):
-        """g in each bin ((n_bins,) float64) for positions (N, 3) in m."""
-        from solver.neighbours3d import pair_counts3
-
-        x = _wrapped_positions(positions, self._L)
-        counts = pair_counts3(x, self._L, self._edges * self._d)
-        return counts.astype(np.float64) / self._ideal
-
-
-# ---- snapshot ------------------------------------------------------------------------------------------
-class SnapshotProbe3(SnapshotProbe):
-    """Positions (x, y, z) and per-particle collision rates at chosen tau (Luding 2002, Fig. 1, in 3D):
-    :class:`solver.probes.SnapshotProbe` plus ``snapshot_z``. The figures of a 3D run show a slab
-    ``|z - L/2| < w/2`` seen along z and the projection of all spheres onto the x-y plane."""
-
-    _STATE = (*SnapshotProbe._STATE, "z")
-
-    def __init__(self, scene, options):
-        super().__init__(scene, options)
-        self._z = np.full_like(self._x, np.nan)
-
-    def sample(self, sim, k, tau):
-        due = np.isnan(self._tau) & (self._requested <= tau * (1.0 + 1e-9))
-        out = super().sample(sim, k, tau)
-        if np.any(due):
-            z = _wrapped_positions(sim.positions, self.scene.box_length)[:, 2]
-            for i in np.flatnonzero(due):
-                self._z[i] = z
-        return out
-
-    def extra(self):
-        out = super().extra()
-        out["snapshot_z"] = (
-            ("snapshot", "particle"),
-            self._z.copy(),
-            {"units": "m", "long_name": "z position"},
-        )
-        return out
 
 
 # ---- velocity ------------------------------------------------------------------------------------------
@@ -175,60 +112,123 @@ def sonine_moments(d: int) -> tuple[float, float]:
     return d * (d + 2) / 4.0, d * (d + 2) * (d + 4) / 8.0
 
 
-class VelocityProbe3(VelocityProbe):
-    """Velocity distribution of spheres: Sonine coefficients a2, a3 and P(c) in 3D.
+# ---- rdf, snapshot, velocity: built on the 2D classes of solver.probes -----------------------------------
+def _on_2d_classes(base: Mapping[str, type]) -> dict[str, type]:
+    """The 3D forms of ``rdf``, ``snapshot`` and ``velocity`` as subclasses of the 2D classes ``base``
+    (name -> class, :data:`solver.probes._PROBE_CLASSES`). They are built here, on the classes passed
+    in, because :mod:`solver.probes` imports this module (its ``make_probes`` dispatches on the
+    dimension) and must not be imported by it."""
+    PairCorrelationProbe, SnapshotProbe, VelocityProbe = (base[n] for n in ("rdf", "snapshot", "velocity"))
 
-    As :class:`solver.probes.VelocityProbe` with d = 3: the granular temperature from
-    ``(3/2) N T = sum_i m_i |w_i|^2 / 2``, ``c_i = w_i / v_T,i`` with ``v_T,i^2 = 2 T / m_i``, so
-    ``<c^2> = 3/2``. The Sonine polynomials are ``L_p^(1/2)`` (van Noije & Ernst, Granular Matter 1 (1998)
-    57; Brilliantov & Poeschel, Kinetic Theory of Granular Gases (2004)):
+    class PairCorrelationProbe3(PairCorrelationProbe):
+        """Pair correlation ``g(r/d)`` of spheres (Luding 2002, Sec. 3.2, in 3D).
 
-        S2(x) = x^2/2 - 5 x/2 + 15/8,
-        S3(x) = -x^3/6 + 7 x^2/4 - 35 x/8 + 35/16,
+        Pair counts per bin of the minimum-image distance (kernel :func:`solver.neighbours3d.pair_counts3`)
+        over the ideal-gas count of the spherical shell, ``N (N - 1)/2 * (4 pi / 3) (r_hi^3 - r_lo^3) / L^3``
+        (the shell volume ``4 pi r^2 dr`` times the number density, per particle). Requires
+        ``r_max d < L / 2``."""
 
-    and the coefficients follow from the moments (:func:`sonine_moments`; ``<c^4>_M = 15/4``,
-    ``<c^6>_M = 105/8``):
+        def __init__(self, scene, options):
+            super().__init__(scene, options)
+            from solver import neighbours3d  # noqa: F401
 
-        a2 = <c^4> / (15/4) - 1,      a3 = 1 + 3 a2 - <c^6> / (105/8),
+            n = scene.n_particles
+            shell = (4.0 * math.pi / 3.0) * np.diff(self._edges**3) * self._d**3
+            self._ideal = 0.5 * n * (n - 1) * shell / self._L**3
 
-    i.e. ``<c^4> = 15/4 (1 + a2)``, ``<c^6> = 105/8 (1 + 3 a2 - a3)``. P(c) is the density of |c|; the
-    Maxwellian is ``4 c^2 exp(-c^2) / sqrt(pi)``, the Sonine form multiplies it by
-    ``1 + a2 S2(c^2) + a3 S3(c^2)``."""
+        def pair_correlation(self, positions):
+            """g in each bin ((n_bins,) float64) for positions (N, 3) in m."""
+            from solver.neighbours3d import pair_counts3
 
-    def __init__(self, scene, options):
-        super().__init__(scene, options)
-        self._kernel = _velocity_kernel3()
+            x = _wrapped_positions(positions, self._L)
+            counts = pair_counts3(x, self._L, self._edges * self._d)
+            return counts.astype(np.float64) / self._ideal
 
-    def variables(self):
-        out = super().variables()
-        out["sonine_a2"][2]["long_name"] = "second Sonine coefficient a2 = <c^4>/(15/4) - 1 (3D)"
-        out["sonine_a3"][2]["long_name"] = "third Sonine coefficient a3 = 1 + 3 a2 - <c^6>/(105/8) (3D)"
-        return out
+    class SnapshotProbe3(SnapshotProbe):
+        """Positions (x, y, z) and per-particle collision rates at chosen tau (Luding 2002, Fig. 1, in 3D):
+        :class:`solver.probes.SnapshotProbe` plus ``snapshot_z``. The figures of a 3D run show a slab
+        ``|z - L/2| < w/2`` seen along z and the projection of all spheres onto the x-y plane."""
 
-    def reduced_speed_squared(self, velocities):
-        """c^2 of every particle ((N,) float64) for velocities (N, 3) in m/s; mean exactly 3/2."""
-        return 1.5 * super().reduced_speed_squared(velocities)
+        _STATE = (*SnapshotProbe._STATE, "z")
 
-    def sample(self, sim, k, tau):
-        v = np.ascontiguousarray(sim.velocities, dtype=np.float64)
-        hist = np.zeros(self._nbin, dtype=np.int64)
-        m2, m3, over = self._kernel(v, self._m, 1.0 / self.options["dc"], hist)
-        n = v.shape[0]
-        if over < 0:
+        def __init__(self, scene, options):
+            super().__init__(scene, options)
+            self._z = np.full_like(self._x, np.nan)
+
+        def sample(self, sim, k, tau):
+            due = np.isnan(self._tau) & (self._requested <= tau * (1.0 + 1e-9))
+            out = super().sample(sim, k, tau)
+            if np.any(due):
+                z = _wrapped_positions(sim.positions, self.scene.box_length)[:, 2]
+                for i in np.flatnonzero(due):
+                    self._z[i] = z
+            return out
+
+        def extra(self):
+            out = super().extra()
+            out["snapshot_z"] = (
+                ("snapshot", "particle"),
+                self._z.copy(),
+                {"units": "m", "long_name": "z position"},
+            )
+            return out
+
+    class VelocityProbe3(VelocityProbe):
+        """Velocity distribution of spheres: Sonine coefficients a2, a3 and P(c) in 3D.
+
+        As :class:`solver.probes.VelocityProbe` with d = 3: the granular temperature from
+        ``(3/2) N T = sum_i m_i |w_i|^2 / 2``, ``c_i = w_i / v_T,i`` with ``v_T,i^2 = 2 T / m_i``, so
+        ``<c^2> = 3/2``. The Sonine polynomials are ``L_p^(1/2)`` (van Noije & Ernst, Granular Matter 1 (1998)
+        57; Brilliantov & Poeschel, Kinetic Theory of Granular Gases (2004)):
+
+            S2(x) = x^2/2 - 5 x/2 + 15/8,
+            S3(x) = -x^3/6 + 7 x^2/4 - 35 x/8 + 35/16,
+
+        and the coefficients follow from the moments (:func:`sonine_moments`; ``<c^4>_M = 15/4``,
+        ``<c^6>_M = 105/8``):
+
+            a2 = <c^4> / (15/4) - 1,      a3 = 1 + 3 a2 - <c^6> / (105/8),
+
+        i.e. ``<c^4> = 15/4 (1 + a2)``, ``<c^6> = 105/8 (1 + 3 a2 - a3)``. P(c) is the density of |c|; the
+        Maxwellian is ``4 c^2 exp(-c^2) / sqrt(pi)``, the Sonine form multiplies it by
+        ``1 + a2 S2(c^2) + a3 S3(c^2)``."""
+
+        def __init__(self, scene, options):
+            super().__init__(scene, options)
+            self._kernel = _velocity_kernel3()
+
+        def variables(self):
+            out = super().variables()
+            out["sonine_a2"][2]["long_name"] = "second Sonine coefficient a2 = <c^4>/(15/4) - 1 (3D)"
+            out["sonine_a3"][2]["long_name"] = "third Sonine coefficient a3 = 1 + 3 a2 - <c^6>/(105/8) (3D)"
+            return out
+
+        def reduced_speed_squared(self, velocities):
+            """c^2 of every particle ((N,) float64) for velocities (N, 3) in m/s; mean exactly 3/2."""
+            return 1.5 * super().reduced_speed_squared(velocities)
+
+        def sample(self, sim, k, tau):
+            v = np.ascontiguousarray(sim.velocities, dtype=np.float64)
+            hist = np.zeros(self._nbin, dtype=np.int64)
+            m2, m3, over = self._kernel(v, self._m, 1.0 / self.options["dc"], hist)
+            n = v.shape[0]
+            if over < 0:
+                return {
+                    "sonine_a2": np.float64(np.nan),
+                    "sonine_a3": np.float64(np.nan),
+                    "velocity_distribution": np.full(self._nbin, np.nan),
+                    "velocity_distribution_overflow": np.float64(np.nan),
+                }
+            c4, c6 = sonine_moments(3)
+            a2 = m2 / c4 - 1.0
             return {
-                "sonine_a2": np.float64(np.nan),
-                "sonine_a3": np.float64(np.nan),
-                "velocity_distribution": np.full(self._nbin, np.nan),
-                "velocity_distribution_overflow": np.float64(np.nan),
+                "sonine_a2": np.float64(a2),
+                "sonine_a3": np.float64(1.0 + 3.0 * a2 - m3 / c6),
+                "velocity_distribution": hist / (n * self.options["dc"]),
+                "velocity_distribution_overflow": np.float64(over / n),
             }
-        c4, c6 = sonine_moments(3)
-        a2 = m2 / c4 - 1.0
-        return {
-            "sonine_a2": np.float64(a2),
-            "sonine_a3": np.float64(1.0 + 3.0 * a2 - m3 / c6),
-            "velocity_distribution": hist / (n * self.options["dc"]),
-            "velocity_distribution_overflow": np.float64(over / n),
-        }
+
+    return {"rdf": PairCorrelationProbe3, "snapshot": SnapshotProbe3, "velocity": VelocityProbe3}
 
 
 # ---- flow ----------------------------------------------------------------------------------------------
@@ -274,7 +274,7 @@ class FlowProbe3(FlowProbe):
         if np.any(self._modes == 0):
             raise RuntimeError("flow probe: an empty wavenumber shell")
         g = (nb, nb, nb)
-        self._snap = _Snapshots(
+        self._snap = type(self._snap)(  # the 2D probe's snapshot store, 3D fields
             self._snap.requested,
             {
                 "count": (g, np.dtype("int32"), -1),
@@ -428,7 +428,7 @@ class OrderProbe3(OrderProbe):
         from solver import neighbours3d  # noqa: F401
 
         n = scene.n_particles
-        self._snap = _Snapshots(
+        self._snap = type(self._snap)(  # the 2D probe's snapshot store, 3D fields
             self._snap.requested,
             {
                 "q6": ((n,), np.dtype("float32"), np.nan),
@@ -535,28 +535,38 @@ class OrderProbe3(OrderProbe):
         }
 
 
-#: The probes with a 3D form (name -> class); a name missing here refuses a 3D scene.
-PROBES_3D = {
-    "energy": EnergyProbe,
-    "clusters": ClusterProbe3,
-    "rdf": PairCorrelationProbe3,
-    "collision_counts": CollisionCountProbe,
-    "snapshot": SnapshotProbe3,
-    "velocity": VelocityProbe3,
-    "flow": FlowProbe3,
-    "order": OrderProbe3,
-}
+#: The probes with a 3D form (name -> class), built once by :func:`forms_3d`.
+_FORMS_3D: dict[str, type] | None = None
 
 
-def check_dimension(names, scene, available=None) -> int:
-    """The scene's dimension, after checking that every probe in ``names`` has a form in it; a
-    ValueError names the probe otherwise."""
+def forms_3d(base: Mapping[str, type]) -> dict[str, type]:
+    """The probe classes of a 3D scene (name -> class), given the 2D classes ``base`` (name -> class):
+    ``energy`` and ``collision_counts`` are the 2D classes, the others their 3D forms. A name missing
+    here refuses a 3D scene (:func:`check_dimension`). Built once; the dict returned is the registry."""
+    global _FORMS_3D
+    if _FORMS_3D is None:
+        built = _on_2d_classes(base)
+        _FORMS_3D = {
+            "energy": base["energy"],
+            "clusters": ClusterProbe3,
+            "rdf": built["rdf"],
+            "collision_counts": base["collision_counts"],
+            "snapshot": built["snapshot"],
+            "velocity": built["velocity"],
+            "flow": FlowProbe3,
+            "order": OrderProbe3,
+        }
+    return _FORMS_3D
+
+
+def check_dimension(names, scene, available: Mapping[str, type]) -> int:
+    """The scene's dimension, after checking that every probe in ``names`` has a form in it
+    (``available``: the probe classes of that dimension); a ValueError names the probe otherwise."""
     d = dimension_of(scene)
     if d == 2:
         return d
     if d != 3:
         raise ValueError(f"Scene.dimension = {d!r}: the probes exist in dimension 2 and 3 only")
-    available = PROBES_3D if available is None else available
     missing = [n for n in names if n not in available]
     if missing:
         raise ValueError(

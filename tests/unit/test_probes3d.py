@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from solver import neighbours3d as nb3
-from solver.probes import PairCorrelationProbe, make_probes, sonine_a2_theory
-from solver.probes3d import PROBES_3D, check_dimension, sonine_moments
+from solver.probes import _PROBE_CLASSES, PairCorrelationProbe, make_probes, sonine_a2_theory
+from solver.probes3d import check_dimension, forms_3d, sonine_moments
 from solver.scene import Scene
 
 
@@ -154,19 +154,22 @@ def test_q6_of_fcc_and_hcp_are_the_steinhardt_values():
 
 # ---- probes ----------------------------------------------------------------------------------------------
 def test_make_probes_dispatches_on_the_dimension_and_2d_is_untouched():
-    names = list(PROBES_3D)
+    forms = forms_3d(_PROBE_CLASSES)
+    names = list(forms)
     p2 = make_probes(names, Scene(n_particles=400))
-    from solver.probes import _PROBE_CLASSES
-
     assert [type(p) for p in p2] == [_PROBE_CLASSES[n] for n in names]
     p3 = make_probes(names, _scene3(2000))
-    assert [type(p) for p in p3] == [PROBES_3D[n] for n in names]
+    assert [type(p) for p in p3] == [forms[n] for n in names]
+    # the 3D forms are the 2D classes where nothing depends on the dimension, subclasses elsewhere
+    for n in names:
+        assert issubclass(forms[n], _PROBE_CLASSES[n])
+        assert (forms[n] is _PROBE_CLASSES[n]) == (n in ("energy", "collision_counts"))
 
 
 def test_make_probes_refuses_a_3d_scene_for_a_probe_without_a_3d_form(monkeypatch):
     import solver.probes3d as p3
 
-    monkeypatch.delitem(p3.PROBES_3D, "flow")
+    monkeypatch.delitem(p3.forms_3d(_PROBE_CLASSES), "flow")
     with pytest.raises(ValueError, match=r"probe 'flow' has no form in dimension 3"):
         make_probes(["energy", "flow"], _scene3(2000))
     assert [p.name for p in make_probes(["energy", "flow"], Scene(n_particles=400))] == ["energy", "flow"]
@@ -177,6 +180,8 @@ def test_a_probe_without_a_3d_form_is_refused_by_name():
     with pytest.raises(ValueError, match=r"probe 'rdf' has no form in dimension 3"):
         check_dimension(["energy", "rdf"], scene, available={"energy": None})
     assert check_dimension(["energy"], Scene(n_particles=400), available={}) == 2
+    with pytest.raises(ValueError, match="leave it out"):
+        check_dimension(["order"], scene, available={})
 
 
 def test_rdf3_of_an_ideal_gas_is_one_and_fcc_has_its_shells():
