@@ -154,8 +154,9 @@ def decay_exponent_section(results: dict, out: Path, counts: dict | None = None,
             r = case.get("restitution")
             p = PAPER["decay_exponent"].get(round(float(r), 6)) if r is not None else None
             paper.append(None if p is None or dimension != 2 else -p)  # the paper's exponents are 2D
+        extra = {} if dimension == 2 else {"theory": alpha}  # 2D: the call as before
         fig = plots_decay.plot_local_slopes(
-            [(c, ls) for c, ls, _ in objs], plateaus=[p for _, _, p in objs], paper=paper, theory=alpha
+            [(c, ls) for c, ls, _ in objs], plateaus=[p for _, _, p in objs], paper=paper, **extra
         )
         plots.save(fig, out / LOCAL_SLOPES_FIGURE)
         figures.append(
@@ -189,7 +190,8 @@ def decay_exponent_section(results: dict, out: Path, counts: dict | None = None,
     if "windows" in results:
         wn = results["windows"]
         maps = sorted(wn.maps, key=_paper_order)
-        plots.save(plots_decay.plot_window_maps(maps, centre=-alpha), out / WINDOW_MAPS_FIGURE)
+        extra = {} if dimension == 2 else {"centre": -alpha}
+        plots.save(plots_decay.plot_window_maps(maps, **extra), out / WINDOW_MAPS_FIGURE)
         figures.append(
             (
                 WINDOW_MAPS_FIGURE,

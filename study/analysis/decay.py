@@ -35,8 +35,11 @@ class DecayExponent(Analysis):
     """
 
     requires = {"energy": "energy"}
-    #: the campaign's dimension (set by prepare): in 3D the table compares with the prediction -d/2
-    dimension = 2
+
+    @property
+    def dimension(self) -> int:
+        """The campaign's dimension (2 or 3), set by prepare()."""
+        return getattr(self, "_dimension", 2)
 
     def __init__(
         self,
@@ -78,7 +81,7 @@ class DecayExponent(Analysis):
         return f"from {lo} to {hi}"
 
     def prepare(self, ds):
-        self.dimension = campaign_dimension(ds)
+        self._dimension = campaign_dimension(ds)
         return super().prepare(ds)
 
     def _window(self, tau, Em) -> tuple[float, float]:

@@ -71,11 +71,14 @@ class FlowEnergy(Analysis):
         self.threshold = float(threshold)
         self.taus = None if taus is None else tuple(float(t) for t in taus)
 
-    dimension = 2  # the campaign's, set by prepare()
+    @property
+    def dimension(self) -> int:
+        """The campaign's dimension (2 or 3), set by prepare()."""
+        return getattr(self, "_dimension", 2)
 
     def prepare(self, ds):
         shared = super().prepare(ds)
-        self.dimension = campaign_dimension(ds)
+        self._dimension = campaign_dimension(ds)
         shared.haff = haff_energy(shared.tau)
         T = np.asarray(ds["transverse_spectrum"].transpose("realization", "tau", "wavenumber").values)
         finite = np.isfinite(T).any(axis=(0, 2))

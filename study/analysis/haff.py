@@ -78,7 +78,7 @@ class HaffComparison(Analysis):
 
     def prepare(self, ds):
         shared = super().prepare(ds)
-        self.dimension = campaign_dimension(ds)  # tau and t_E(0) of the run files follow it (Scene)
+        self._dimension = campaign_dimension(ds)  # tau and t_E(0) of the run files follow it (Scene)
         shared.haff = haff_energy(shared.tau)
         shared.haff_rate = interval_mean_haff_rate(shared.tau)
         return shared
@@ -137,7 +137,7 @@ class HaffComparison(Analysis):
         }
 
     def summary_rows(self, case):
-        if getattr(self, "dimension", 2) != 2:  # the paper's numbers are those of its 2D system
+        if getattr(self, "_dimension", 2) != 2:  # the paper's numbers are those of its 2D system
             return [
                 (row[0], row[1], "- (the paper is 2D)" if i == 0 else f"{row[2]} (2D paper)")
                 for i, row in enumerate(self._summary_rows_2d(case))

@@ -122,12 +122,14 @@ class LocalExponent(Analysis):
             f"{self.k:g} pooled seed errors, A the mean alpha over it, error by delete-one-seed jackknife"
         )
 
-    #: the campaign's dimension (set by prepare): in 3D the table compares with the prediction -d/2
-    dimension = 2
+    @property
+    def dimension(self) -> int:
+        """The campaign's dimension (2 or 3), set by prepare()."""
+        return getattr(self, "_dimension", 2)
 
     def prepare(self, ds):
         self._pending = []  # (case, LocalSlopes, Plateau), filled by compute_case, stored by finish
-        self.dimension = campaign_dimension(ds)
+        self._dimension = campaign_dimension(ds)
         return super().prepare(ds)
 
     def compute_case(self, case, sub, shared):

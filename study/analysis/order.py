@@ -38,8 +38,11 @@ class BondOrder(Analysis):
     #: the same for spheres (3D runs)
     SHORT_3D = {"q6_mean": "q6_mean", "q6_global": "q6_global", "crystalline_fraction": "crystalline"}
     REQUIRES_3D = {"q6_mean": "order", "crystalline_fraction": "order"}
-    #: "psi6" (disks) or "q6" (spheres): set by prepare() from the variables of the ensemble
-    order_parameter = "psi6"
+
+    @property
+    def order_parameter(self) -> str:
+        """ "psi6" (disks) or "q6" (spheres): set by prepare() from the variables of the ensemble."""
+        return getattr(self, "_order_parameter", "psi6")
 
     psi6 = result("psi6_mean", "Ensemble-mean psi6_mean(tau) per case.")
     q6 = result("q6_mean", "Ensemble-mean q6_mean(tau) per case (spheres).")
@@ -51,7 +54,11 @@ class BondOrder(Analysis):
 
     def check(self, ds):
         if "q6_mean" in ds:
-            self.requires = self.REQUIRES_3D
+            for var in self.missing(ds):
+                raise ValueError(
+                    f"{type(self).__name__} needs the variable {var!r} (written by probe 'order')"
+                )
+            return
         super().check(ds)
 
     @property
@@ -64,8 +71,7 @@ class BondOrder(Analysis):
     def prepare(self, ds):
         shared = super().prepare(ds)
         if "q6_mean" in ds:
-            self.order_parameter = "q6"
-            self.SHORT = self.SHORT_3D
+            self._order_parameter = "q6"
         a = ds["crystalline_fraction"].attrs
         shared.options = {
             k: a[k] for k in ("threshold", "min_neighbours", "cutoff") if k in a and np.ndim(a[k]) == 0
@@ -86,7 +92,7 @@ class BondOrder(Analysis):
 
         tau = shared.tau
         data = {}
-        for v, short in self.SHORT.items():
+        for v, short in (self.SHORT_3D if self.order_parameter == "q6" else self.SHORT).items():
             if v not in sub:
                 continue
             X = np.asarray(sub[v].transpose("realization", "tau").values, dtype=float)

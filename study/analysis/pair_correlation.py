@@ -77,12 +77,14 @@ class PairCorrelation(Analysis):
     peaks = result("peaks", "First peak positions in d (case dims, g_tau, peak).")
     late_peaks = result("late_peaks", "First peak positions at the last tau with data (case dims, peak).")
 
-    #: the campaign's dimension (set by prepare); in 3D the table lists the fcc/hcp peak positions
-    dimension = 2
+    @property
+    def dimension(self) -> int:
+        """The campaign's dimension (2 or 3), set by prepare()."""
+        return getattr(self, "_dimension", 2)
 
     def prepare(self, ds):
         shared = super().prepare(ds)
-        self.dimension = campaign_dimension(ds)
+        self._dimension = campaign_dimension(ds)
         shared.sep = np.asarray(ds["separation"].values, dtype=float)
         g_all = ds["g"].transpose("realization", "tau", "separation").values.astype(float)
         finite = np.any(np.isfinite(g_all).all(axis=2), axis=0)

@@ -88,7 +88,11 @@ class VelocityDistribution(Analysis):
 
     requires = {"sonine_a2": "velocity", "sonine_a3": "velocity", "velocity_distribution": "velocity"}
     keep_attributes = True  # units and long_name reach analysis.nc
-    dimension = 2  # the campaign's, set by prepare()
+
+    @property
+    def dimension(self) -> int:
+        """The campaign's dimension (2 or 3), set by prepare()."""
+        return getattr(self, "_dimension", 2)
 
     def __init__(
         self,
@@ -120,7 +124,7 @@ class VelocityDistribution(Analysis):
         lo, hi = self.tau_window
         shared.window = (shared.tau >= lo) & (shared.tau <= hi)
         shared.dimension = campaign_dimension(ds)
-        self.dimension = shared.dimension
+        self._dimension = shared.dimension
         return shared
 
     def compute_case(self, case, sub, shared):
