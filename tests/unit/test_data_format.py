@@ -453,10 +453,10 @@ def test_analysis_matches_the_documentation(campaigns):
             if _units(v) != vars_doc[n]["units"]:
                 problems.append(f"{n}: units {_units(v)} in the file, {vars_doc[n]['units']} documented")
         assert not problems, "\n".join(problems)
-        # every probe ran, so every registered analysis ran
+        # every probe ran, so every registered analysis ran, but finite_size (runs of one N here)
         from study.analysis import ANALYSES
 
-        assert set(str(ds.getncattr("analyses")).split(", ")) == set(ANALYSES)
+        assert set(str(ds.getncattr("analyses")).split(", ")) == set(ANALYSES) - {"finite_size"}
 
 
 def test_3d_analysis_matches_the_documentation(campaigns):
