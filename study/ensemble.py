@@ -43,6 +43,9 @@ REQUIRED_PARAMETERS = ("restitution", "n_particles", "packing_fraction", "seed")
 OPTIONAL_PARAMETERS = ("tc", "diameter", "mass", "vbar0", "t_E0", "equilibrate")
 #: Dimensions of per-particle data that are left in the run files.
 PER_RUN_DIMS = ("particle", "snapshot")
+#: Dimensions whose coordinate follows N (the log bins of n(M) end at N): runs of different N cannot
+#: share them, so a campaign over N leaves their variables out of the ensemble (they stay in the files).
+SIZE_DEPENDENT_DIMS = ("cluster_size",)
 ENSEMBLE_FILE = layout.ENSEMBLE_FILE
 
 #: CF attributes of the realization coordinates (run parameters; the case coordinates of
@@ -126,6 +129,33 @@ def _describe(sig: tuple, parts: Sequence[int]) -> str:
     if 2 in parts:
         out.append("variables " + ", ".join(f"{k}{tuple(d)}" for k, d in variables))
     return "; ".join(out)
+
+
+def _drop_size_dependent(loaded: list[tuple[dict, object]]) -> list[tuple[dict, object]]:
+    """Without the variables on a :data:`SIZE_DEPENDENT_DIMS` dimension (and its coordinate and
+    bounds) when the runs do not share its coordinate, as in a campaign over N; a note on stderr
+    names them. Runs that share it are returned unchanged."""
+    import sys
+
+    for dim in SIZE_DEPENDENT_DIMS:
+        values = {
+            tuple(np.asarray(ds[dim].values).tolist()) if dim in ds.coords else None for _, ds in loaded
+        }
+        if len(values) <= 1:
+            continue
+        names: set[str] = set()
+        out = []
+        for p, ds in loaded:
+            drop = [k for k, v in ds.variables.items() if dim in v.dims]
+            names.update(k for k in drop if k != dim)
+            out.append((p, ds.drop_vars(drop)))
+        loaded = out
+        print(
+            f"study: the runs differ in their {dim} bins (they follow N): "
+            f"{', '.join(sorted(names))} left out of the ensemble (each run file keeps them)",
+            file=sys.stderr,
+        )
+    return loaded
 
 
 def _check_consistent(runs: list[tuple[str, object]]) -> None:
@@ -259,6 +289,7 @@ def open_ensemble(directory, *, indexed: bool = True) -> xarray.Dataset:  # noqa
     loaded, skipped, other_version = _load_runs(directory)
     order = ("restitution", "n_particles", "packing_fraction", "seed", "run_id")
     loaded.sort(key=lambda pd: tuple(pd[0][k] for k in order))
+    loaded = _drop_size_dependent(loaded)
     bounds = _shared_bounds(loaded)
     loaded = [(p, ds.drop_vars([b for b in bounds if b in ds.variables])) for p, ds in loaded]
     _check_consistent([(p["run_id"], ds) for p, ds in loaded])

@@ -92,3 +92,27 @@ def test_no_finished_runs_is_an_error(tmp_path):
     (tmp_path / "runs").mkdir()
     with pytest.raises(FileNotFoundError, match="no finished run"):
         open_ensemble(tmp_path)
+
+
+def test_campaign_over_n_merges_without_the_size_dependent_bins(tmp_path, capfd):
+    """n(M) is binned up to N, so runs of different N cannot share its coordinate: the ensemble of a
+    campaign over N leaves it out (with a note) and keeps everything else; the run files keep it."""
+    import study
+
+    spec = {
+        "campaign": {"name": "sizes"},
+        "scene": {"n_particles": 300, "restitution": 0.8, "equilibrate": 20},
+        "grid": {"n_particles": [300, 1200]},
+        "sampling": {"tau_min": 0.1, "tau_max": 5.0, "samples": 4},
+        "probes": {"names": ["energy", "clusters"]},
+    }
+    study.run_campaign(spec, tmp_path / "c", workers=1, quiet=True)
+    ens = open_ensemble(tmp_path / "c")
+    assert "cluster_size_distribution" not in ens and "cluster_size" not in ens.dims
+    assert ens.sizes["realization"] == 2 and "energy" in ens and "mean_cluster_size" in ens
+    assert "cluster_size_distribution left out of the ensemble" in capfd.readouterr().err
+    import netCDF4
+
+    for path in (tmp_path / "c" / "runs").glob("*.nc"):
+        with netCDF4.Dataset(path) as f:
+            assert "cluster_size_distribution" in f.variables
