@@ -32,6 +32,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from solver.scene import Scene
 from study.analysis.base import Analysis, computed_property
 from study.analysis.curves import persistent_crossing
 from study.analysis.tables import format_value
@@ -63,8 +64,10 @@ _LONG_NAMES = {
 
 
 def box_length_d(n_particles: float, nu: float) -> float:
-    """``L / d = sqrt(N pi / (4 nu))`` of a monodisperse periodic square box (Luding 2002, Sec. 3.1)."""
-    return math.sqrt(float(n_particles) * math.pi / (4.0 * float(nu)))
+    """``L / d`` of the monodisperse scene of N disks at packing fraction nu: :attr:`solver.Scene.box_length`
+    (``sqrt(N pi d^2 / (4 nu))``, Luding 2002, Sec. 3.1) over the diameter."""
+    scene = Scene(n_particles=int(n_particles), packing_fraction=float(nu))
+    return scene.box_length / scene.diameter
 
 
 def steepening_onset(tau, alpha, tau_low: float, delta: float) -> tuple[float, float, float]:
@@ -83,26 +86,20 @@ def steepening_onset(tau, alpha, tau_low: float, delta: float) -> tuple[float, f
 
 
 def _weighted_line(x: np.ndarray, y: np.ndarray, err: np.ndarray) -> tuple[float, float, float, float]:
-    """Least squares ``y = a + b x`` with weights 1/err^2 (unit weights where errors are missing):
-    ``(a, a_err, b, b_err)``; errors from the weights (exact line through two points: propagated)."""
+    """Least squares ``y = a + b x`` (``numpy.polyfit``) with weights 1/err when every point has an
+    error (covariance from the errors: with two points, the errors propagated through the line),
+    else unweighted with the covariance from the scatter: ``(a, a_err, b, b_err)``."""
     ok = np.isfinite(x) & np.isfinite(y)
     x, y, err = x[ok], y[ok], err[ok]
     if x.size < 2 or np.ptp(x) == 0:
         return math.nan, math.nan, math.nan, math.nan
-    good = np.isfinite(err) & (err > 0)
-    w = np.where(good, 1.0 / np.where(good, err, 1.0) ** 2, 1.0) if good.all() else np.ones_like(x)
-    S, Sx, Sy = w.sum(), (w * x).sum(), (w * y).sum()
-    Sxx, Sxy = (w * x * x).sum(), (w * x * y).sum()
-    D = S * Sxx - Sx * Sx
-    b = (S * Sxy - Sx * Sy) / D
-    a = (Sxx * Sy - Sx * Sxy) / D
-    if good.all():
-        a_err, b_err = math.sqrt(Sxx / D), math.sqrt(S / D)
-    elif x.size > 2:  # no errors: from the scatter
-        s2 = float(np.sum((y - a - b * x) ** 2) / (x.size - 2))
-        a_err, b_err = math.sqrt(s2 * Sxx / D), math.sqrt(s2 * S / D)
+    if np.all(np.isfinite(err) & (err > 0)):
+        (b, a), cov = np.polyfit(x, y, 1, w=1.0 / err, cov="unscaled")
+    elif x.size > 2:
+        (b, a), cov = np.polyfit(x, y, 1, cov=True)
     else:
-        a_err = b_err = math.nan
+        (b, a), cov = np.polyfit(x, y, 1), np.full((2, 2), np.nan)
+    b_err, a_err = np.sqrt(np.diag(cov))
     return float(a), float(a_err), float(b), float(b_err)
 
 
