@@ -8,43 +8,15 @@ from typing import Any
 import numpy as np
 
 
-def _fast_rows(sim):
-    """``(P, ids, engine)`` of a :class:`solver.Simulation` whose rows the probes may read directly,
-    else None (any other object with ``positions`` / ``velocities``, e.g. a test double)."""
-    from solver import engine
-    from solver.simulation import Simulation
-
-    if type(sim) is not Simulation:
-        return None
-    P = getattr(sim, "P", None)
-    if not (
-        isinstance(P, np.ndarray) and P.ndim == 2 and P.shape[1] == engine.NCOL and P.dtype == np.float64
-    ):
-        return None
-    return P, sim.ids, engine
-
-
 def sim_positions(sim) -> np.ndarray:
-    """``sim.positions`` ((N, 2) float64, wrapped into [0, L), particle order), bit for bit, without
-    its temporaries (:func:`solver.neighbours.gather_rows`: a tenth of the cost at N = 1e4)."""
-    rows = _fast_rows(sim)
-    if rows is None:
-        return np.ascontiguousarray(sim.positions, dtype=np.float64)
-    from solver.neighbours import gather_rows
-
-    P, ids, E = rows
-    return gather_rows(P, ids, E.X, float(sim.L))
+    """``sim.positions`` as a contiguous (N, D) float64 array (no copy for a :class:`solver.Simulation`,
+    whose positions are gathered from its rows by :func:`solver.neighbours.gather_rows`)."""
+    return np.ascontiguousarray(sim.positions, dtype=np.float64)
 
 
 def sim_velocities(sim) -> np.ndarray:
-    """``sim.velocities`` ((N, 2) float64, particle order), bit for bit (see :func:`sim_positions`)."""
-    rows = _fast_rows(sim)
-    if rows is None:
-        return np.ascontiguousarray(sim.velocities, dtype=np.float64)
-    from solver.neighbours import gather_rows
-
-    P, ids, E = rows
-    return gather_rows(P, ids, E.VX, 0.0)
+    """``sim.velocities`` as a contiguous (N, D) float64 array (see :func:`sim_positions`)."""
+    return np.ascontiguousarray(sim.velocities, dtype=np.float64)
 
 
 class Probe:

@@ -20,6 +20,7 @@ import numpy as np
 
 from solver import engine as E
 from solver.atomic import atomic_path
+from solver.neighbours import gather_rows
 from solver.scene import Scene, enskog_rate
 
 #: Bookkeeping a probe may ask for; anything else is an error.
@@ -505,15 +506,14 @@ class Simulation:
         Every particle is at time t here: each event-loop call ends by synchronising all clocks."""
         if self.dimension == 3:
             return self._external(self.P[:, self._POS3] % self.L)
-        pos = self.P[:, E.X : E.Y + 1] % self.L
-        return self._external(pos)
+        return gather_rows(self.P, self.ids, E.X, float(self.L))  # = P[:, X:Y+1] % L in particle order
 
     @property
     def velocities(self) -> np.ndarray:
         """(N, D) velocities (m/s)."""
         if self.dimension == 3:
             return self._external(self.P[:, self._VEL3])
-        return self._external(self.P[:, E.VX : E.VY + 1].copy())
+        return gather_rows(self.P, self.ids, E.VX, 0.0)
 
     @property
     def diameters(self) -> np.ndarray:
