@@ -78,9 +78,9 @@ def wait_for_a_run_in_flight(job, out: Path, runs: dict, require_done: bool = Tr
 
 def test_sigterm_checkpoints_runs_in_flight_and_resume_gives_the_uninterrupted_results(tmp_path):
     # checkpoint interval 600 s: no periodic checkpoint in this test, every checkpoint is SIGTERM's
-    # N = 16000: a run lasts several seconds, longer than the catalogue lags behind it (~2 s), so the
-    # signal can find one far from its end even on a fast, quiet machine
-    spec = write_spec(tmp_path, n=16000, seeds=2, tau_max=300.0, samples=16, interval=600.0)
+    # N = 16000, tau to 600: a run lasts several seconds, longer than the catalogue lags behind it
+    # (~2 s), so the signal can find one far from its end even on a fast, quiet machine
+    spec = write_spec(tmp_path, n=16000, seeds=2, tau_max=600.0, samples=16, interval=600.0)
     runs = {r.run_id: r for r in load_spec(spec).runs}
     ref, out = tmp_path / "ref", tmp_path / "out"
     p = run_study("run", spec, "--out", ref, ranks=None)  # uninterrupted, one process, no MPI

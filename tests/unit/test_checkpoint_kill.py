@@ -2,9 +2,14 @@
 
 A child process writes checkpoints of one state over and over under the same name (each with its
 generation number and a large payload, so that most of its time is spent inside a write); the test
-kills it with SIGKILL at random moments and then loads the file: it must always be a complete
-checkpoint, whose state is the child's and whose payload is entirely that of one generation
+kills it with SIGKILL and then loads the file: it must always be a complete checkpoint, whose state is
+the child's and whose payload is entirely that of one generation
 (solver.Simulation.save_checkpoint writes through solver.atomic.atomic_path).
+
+Half the kills fall at random moments; the other half are aimed at a write: the test waits until the
+write's temporary file appears and kills then. Random kills alone may all miss the writes where the
+file system makes the time between writes (the directory fsync after each rename) longer than the
+writes themselves, so the aimed ones make sure interrupted writes are seen.
 """
 
 import os
@@ -53,7 +58,7 @@ def test_sigkill_during_checkpoint_writes_leaves_a_complete_checkpoint(tmp_path)
     rng = np.random.default_rng(12)
     caught_mid_write = 0
     generations = []
-    for attempt in range(4):
+    for attempt in range(6):
         ready = tmp_path / f"ready{attempt}"
         child = subprocess.Popen([sys.executable, "-c", CHILD, str(path), str(ready)])
         try:
@@ -62,7 +67,13 @@ def test_sigkill_during_checkpoint_writes_leaves_a_complete_checkpoint(tmp_path)
                 assert child.poll() is None, f"the writer died with code {child.returncode}"
                 assert time.monotonic() < deadline, "the writer did not write its first checkpoint"
                 time.sleep(0.02)
-            time.sleep(float(rng.uniform(0.05, 1.0)))
+            if attempt % 2 == 0:  # at a random moment
+                time.sleep(float(rng.uniform(0.05, 1.0)))
+            else:  # aimed at a write: as soon as its temporary file is seen
+                time.sleep(float(rng.uniform(0.05, 0.3)))
+                while not any(is_temporary(p) for p in tmp_path.iterdir()):
+                    assert time.monotonic() < deadline, "no write's temporary file was ever seen"
+                    time.sleep(0.0005)
             os.kill(child.pid, signal.SIGKILL)
         finally:
             child.kill()
@@ -80,5 +91,6 @@ def test_sigkill_during_checkpoint_writes_leaves_a_complete_checkpoint(tmp_path)
         assert sim.collisions == ref.collisions and sim.t == ref.t
         generations.append(gen)
         path.unlink()
-    # the kills fell inside writes (a temporary file was left): the test saw interrupted writes
+    # kills fell inside writes (a temporary file was left): the test saw interrupted writes
+    print(f"{caught_mid_write} of 6 kills hit a write (generations {generations})")
     assert caught_mid_write >= 1, f"no kill hit a write (generations {generations})"

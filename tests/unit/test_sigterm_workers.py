@@ -40,7 +40,10 @@ def _run(*args) -> subprocess.CompletedProcess:
 
 def test_sigterm_on_local_workers_checkpoints_runs_in_flight_and_resume_is_bit_for_bit(tmp_path):
     # checkpoint interval 600 s: no periodic checkpoint, every checkpoint here is SIGTERM's
-    spec = write_spec(tmp_path, n=8000, seeds=2, tau_max=300.0, samples=16, interval=600.0)
+    # N = 16000, tau to 600: a run lasts several seconds even on a fast, quiet machine, longer than the
+    # catalogue lags behind it (~2 s), so the signal can find one far from its end (with N = 8000 and tau
+    # to 300 the whole campaign once took 3 s on the CI machine and ended before the signal)
+    spec = write_spec(tmp_path, n=16000, seeds=2, tau_max=600.0, samples=16, interval=600.0)
     runs = {r.run_id: r for r in load_spec(spec).runs}
     ref, out = tmp_path / "ref", tmp_path / "out"
     p = _run("run", spec, "--out", ref)  # uninterrupted, one process
