@@ -5,12 +5,13 @@
 attribute ``skipped_incomplete_files``) into memory (no dask: each file
 is opened, loaded and closed, then the runs are concatenated) and returns one ``xarray.Dataset``
 with dimension ``realization``. The run parameters are coordinates on that dimension
-(``restitution``, ``n_particles``, ``packing_fraction``, ``seed`` and the other scalar scene fields,
-``run_id``, ``t_E0``), and the realizations are indexed by them (a ``pandas.MultiIndex`` on
+(``restitution``, ``n_particles``, ``packing_fraction``, ``dimension``, ``seed`` and the other scalar
+scene fields, ``run_id``, ``t_E0``), and the realizations are indexed by them (a ``pandas.MultiIndex`` on
 ``realization``, :func:`index_realizations`), so that::
 
     ds.sel(restitution=0.9)                  # the runs with r = 0.9
     ds.sel(restitution=0.9, seed=1)          # one run
+    ds.sel(dimension=3)                      # the runs of spheres (2: disks)
     ds.groupby("restitution").mean()         # ensemble means per r
     ds.unstack("realization")                # the parameter hypercube
     ds.run_id                                # the run ids, still along realization
@@ -39,6 +40,9 @@ from study import layout
 
 #: Realization coordinates that must be present in every run file (global attributes).
 REQUIRED_PARAMETERS = ("restitution", "n_particles", "packing_fraction", "seed")
+#: Realization coordinates with the value a run file gets when it lacks the attribute: ``dimension``
+#: (files written before scenes had a dimension are 2D).
+DEFAULTED_PARAMETERS = {"dimension": 2}
 #: Further scalar global attributes copied onto ``realization`` when present.
 OPTIONAL_PARAMETERS = ("tc", "diameter", "mass", "vbar0", "t_E0", "equilibrate")
 #: Dimensions of per-particle data that are left in the run files.
@@ -54,6 +58,7 @@ PARAMETER_ATTRS: dict[str, dict[str, str]] = {
     "restitution": {"units": "1", "long_name": "coefficient of normal restitution r, Eq. (2)"},
     "n_particles": {"units": "1", "long_name": "number of disks N"},
     "packing_fraction": {"units": "1", "long_name": "area (packing) fraction nu"},
+    "dimension": {"units": "1", "long_name": "dimension of the scene: 2 (disks) or 3 (spheres)"},
     "seed": {"units": "1", "long_name": "seed of the initial state"},
     "run_id": {"long_name": "run id: sha256 of the run identity (the run file's name)"},
     "tc": {"units": "s", "long_name": "contact duration tc of the TC model (0: off)"},
@@ -85,6 +90,8 @@ def _realization_coords(ds, path: Path) -> dict:
         if name not in ds.attrs:
             raise ValueError(f"run file {path} lacks the global attribute {name!r}")
         out[name] = ds.attrs[name]
+    for name, default in DEFAULTED_PARAMETERS.items():
+        out[name] = ds.attrs.get(name, default)
     for name in OPTIONAL_PARAMETERS:
         v = ds.attrs.get(name)
         if v is not None and np.ndim(v) == 0 and not isinstance(v, str):
@@ -92,6 +99,10 @@ def _realization_coords(ds, path: Path) -> dict:
     out["run_id"] = str(ds.attrs.get("run_id", path.stem))
     out["n_particles"] = int(out["n_particles"])
     out["seed"] = int(out["seed"])
+    dim = np.asarray(out["dimension"]).ravel()
+    if dim.size != 1 or dim[0] not in (2, 3):
+        raise ValueError(f"run file {path} has dimension = {dim.tolist()}; expected 2 or 3")
+    out["dimension"] = int(dim[0])
     for name in ("restitution", "packing_fraction"):
         out[name] = float(out[name])
     return out
@@ -218,14 +229,15 @@ def _load_runs(directory: Path) -> tuple[list[tuple[dict, object]], list[str], l
 
 #: Realization coordinates that are levels of the realization index whenever present, in this order
 #: (``seed`` last); the :data:`OPTIONAL_PARAMETERS` that vary in the ensemble join before ``seed``.
-INDEX_LEVELS = ("restitution", "n_particles", "packing_fraction")
+INDEX_LEVELS = ("restitution", "n_particles", "packing_fraction", "dimension")
 #: Parameters that never join the index: derived from the others (t_E0 from the scene).
 NOT_INDEXED = ("t_E0",)
 
 
 def index_levels(ds) -> list[str]:
     """The realization coordinates that index the realizations of ``ds``: restitution, n_particles,
-    packing_fraction, the other scene parameters that vary (tc, diameter, ...; the case keys of
+    packing_fraction, dimension (so that ``ds.sel(dimension=3)`` works in every ensemble), the other
+    scene parameters that vary (tc, diameter, ...; the case keys of
     :mod:`study.analysis`), then seed; ``run_id`` last if these do not tell every realization apart."""
     levels = [k for k in INDEX_LEVELS if k in ds.coords]
     for k in OPTIONAL_PARAMETERS:
@@ -270,10 +282,10 @@ def open_ensemble(directory, *, indexed: bool = True) -> xarray.Dataset:  # noqa
     -------
     xarray.Dataset
         In memory; dims ``realization``, ``tau`` (+ ``separation``, ``count``); realization
-        coordinates ``restitution``, ``n_particles``, ``packing_fraction``, ``seed``, ``run_id`` and
-        the other scalar scene fields present in the files. Realizations are sorted by
-        (restitution, n_particles, packing_fraction, seed, run_id). With *indexed*, ``realization``
-        is a MultiIndex of the parameters (``ds.sel(restitution=0.9)``,
+        coordinates ``restitution``, ``n_particles``, ``packing_fraction``, ``dimension`` (2 for files
+        without it), ``seed``, ``run_id`` and the other scalar scene fields present in the files.
+        Realizations are sorted by (restitution, n_particles, packing_fraction, seed, run_id). With
+        *indexed*, ``realization`` is a MultiIndex of the parameters (``ds.sel(restitution=0.9)``,
         ``ds.groupby("restitution").mean()``).
 
     Raises

@@ -20,6 +20,7 @@ from study.analysis.cluster_sizes import ClusterSizes
 from study.analysis.clusters import ClusterGrowth
 from study.analysis.collision_counts import CollisionCountDistribution
 from study.analysis.decay import DecayExponent
+from study.analysis.dimension import campaign_dimension
 from study.analysis.finite_size import DEFAULT_WINDOWS, FiniteSize
 from study.analysis.flow import FlowEnergy
 from study.analysis.haff import HaffComparison
@@ -160,8 +161,10 @@ def run_analyses(ds, options: AnalysisOptions | None = None, **kw) -> dict[str, 
     ``options`` (or its fields as keywords): ``threshold`` and ``strong_threshold``, the Haff departure
     thresholds (the second is reported as 'haff_strong'); ``decay_window``, (tau_min, tau_max) of the
     energy-decay fit, else its rule; ``slope_width_decades`` and ``plateau_k`` of the local slopes
-    ('slopes'); ``window_edges`` of the window map ('windows').
+    ('slopes'); ``window_edges`` of the window map ('windows'). An ensemble that mixes 2D and 3D runs
+    is refused (:func:`study.analysis.dimension.campaign_dimension` names the runs of each).
     """
+    campaign_dimension(ds)
     if options is None:
         fields = {f.name for f in dataclasses.fields(AnalysisOptions)}
         unknown = sorted(set(kw) - fields)

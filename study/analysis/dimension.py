@@ -1,13 +1,12 @@
 """The dimension of a campaign (2: disks, 3: spheres) as the analyses, figures and report need it.
 
 Run files carry the attribute ``dimension`` (2D files written before scenes had a dimension do not: they
-are 2D). An ensemble of runs of one dimension has it as a shared attribute; a campaign that mixes
-dimensions has it per run, and an analysis of such an ensemble is refused (its cases would mix laws).
+are 2D). The ensemble has it as the realization coordinate ``dimension`` (:mod:`study.ensemble`), so
+``ds.sel(dimension=3)`` takes the spheres of a campaign that mixes them with disks; an analysis of
+such a mix as a whole is refused, naming the runs of each dimension (its cases would mix laws).
 """
 
 from __future__ import annotations
-
-import math
 
 import numpy as np
 
@@ -15,47 +14,44 @@ import numpy as np
 PARTICLE_WORD = {2: "disk", 3: "sphere"}
 
 
-def _dimensions_from_t_E0(ds) -> set[int] | None:
-    """The dimension of each realization recognised from its ``t_E0`` (the Enskog time of the 2D and
-    the 3D formula differ by far more than round-off), or None when the coordinates needed are absent
-    or a value matches neither (polydisperse scenes use the mean diameter)."""
-    from solver.scene import enskog_rate
-
+def _runs_by_dimension(ds, values: np.ndarray) -> str:
+    """The run ids of each dimension, for the error message (at most 5 per dimension shown)."""
     coords = getattr(ds, "coords", {})
-    if not all(k in coords for k in ("t_E0", "packing_fraction", "vbar0", "diameter")):
-        return None
-    found = set()
-    cols = (
-        np.atleast_1d(np.asarray(ds[k].values, dtype=float))
-        for k in ("t_E0", "packing_fraction", "vbar0", "diameter")
-    )
-    for t, nu, vbar, d in zip(*cols, strict=True):
-        match = [dim for dim in (2, 3) if math.isclose(1.0 / t, enskog_rate(nu, vbar, d, dim), rel_tol=1e-9)]
-        if len(match) != 1:
-            return None
-        found.add(match[0])
-    return found
+    ids = np.asarray(ds["run_id"].values).ravel() if "run_id" in coords else None
+    parts = []
+    for dim in sorted({int(v) for v in values}):
+        mask = values == dim
+        if ids is None:
+            parts.append(f"{int(mask.sum())} run(s) of dimension {dim}")
+            continue
+        shown = [str(i) for i in ids[mask]]
+        more = f", ... ({len(shown)} runs)" if len(shown) > 5 else ""
+        parts.append(f"dimension {dim}: {', '.join(shown[:5])}{more}")
+    return "; ".join(parts)
 
 
 def campaign_dimension(ds) -> int:
-    """2 or 3: the ``dimension`` of every run of the ensemble ``ds`` (a shared attribute, a per-run
-    coordinate or variable, or absent: 2). ValueError for a mix of dimensions or another value.
+    """2 or 3: the ``dimension`` of every run of the ensemble ``ds``: its realization coordinate
+    ``dimension`` (:func:`study.ensemble.open_ensemble`), else a shared attribute (a run file, an
+    ``ensemble.nc`` of an earlier version), else 2 (files written before scenes had a dimension).
 
-    Without the attribute (the ensemble keeps only the attributes on which all runs agree, so a
-    campaign that mixes dimensions loses it) the dimension of each run is recognised from its
-    ``t_E0``, so that a mix is refused rather than read as 2D."""
+    ValueError for another value, and for a mix of dimensions, naming the runs of each (select one,
+    ``ds.sel(dimension=3)``, or analyse them as separate campaigns)."""
     if "dimension" in getattr(ds, "coords", {}) or "dimension" in getattr(ds, "data_vars", {}):
-        values = np.unique(np.asarray(ds["dimension"].values).ravel())
+        values = np.asarray(ds["dimension"].values).ravel().astype(np.int64)
     elif "dimension" in ds.attrs:
-        values = np.atleast_1d(np.asarray(ds.attrs["dimension"])).ravel()
+        values = np.atleast_1d(np.asarray(ds.attrs["dimension"])).ravel().astype(np.int64)
     else:
-        values = sorted(_dimensions_from_t_E0(ds) or {2})
+        values = np.array([2])
     dims = sorted({int(v) for v in values})
-    if len(dims) != 1 or dims[0] not in (2, 3):
+    if len(dims) > 1:
         raise ValueError(
-            f"the ensemble's runs have dimension {dims}: an analysis needs runs of one dimension, 2 or 3 "
-            "(analyse 2D and 3D runs as separate campaigns or selections)"
+            f"the ensemble mixes runs of dimension {dims} ({_runs_by_dimension(ds, values)}): an analysis "
+            "needs runs of one dimension; select one (ds.sel(dimension=3)) or analyse the 2D and the 3D "
+            "runs as separate campaigns"
         )
+    if not dims or dims[0] not in (2, 3):
+        raise ValueError(f"the ensemble's runs have dimension {dims}: expected 2 (disks) or 3 (spheres)")
     return dims[0]
 
 

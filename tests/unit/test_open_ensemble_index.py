@@ -32,7 +32,13 @@ def campaign(tmp_path_factory):
 def test_study_open_ensemble_is_indexed_by_the_parameters(campaign):
     ds = study.open_ensemble(campaign)
     assert isinstance(ds.indexes["realization"], pd.MultiIndex)
-    assert list(ds.indexes["realization"].names) == ["restitution", "n_particles", "packing_fraction", "seed"]
+    assert list(ds.indexes["realization"].names) == [
+        "restitution",
+        "n_particles",
+        "packing_fraction",
+        "dimension",
+        "seed",
+    ]
     # the run ids stay available, one per realization
     ids = [p.stem for p in sorted((campaign / "runs").glob("*.nc"))]
     assert sorted(ds["run_id"].values.tolist()) == ids
@@ -117,4 +123,11 @@ def test_varying_scene_parameter_joins_the_index(tmp_path):
     assert "vbar0" not in levels and "t_E0" not in levels
     assert levels[0] == "restitution" and levels[-1] == "seed"
     varied = flat.assign_coords(vbar0=("realization", np.array([0.1, 0.2])))
-    assert index_levels(varied) == ["restitution", "n_particles", "packing_fraction", "vbar0", "seed"]
+    assert index_levels(varied) == [
+        "restitution",
+        "n_particles",
+        "packing_fraction",
+        "dimension",
+        "vbar0",
+        "seed",
+    ]

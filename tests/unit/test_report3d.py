@@ -89,23 +89,16 @@ def test_campaign_dimension_reads_the_runs_and_refuses_a_mix():
     assert campaign_dimension(SimpleNamespace(attrs={"dimension": np.int64(3)}, coords={}, data_vars={})) == 3
     import xarray as xr
 
-    mixed = xr.Dataset(coords={"dimension": ("realization", [2, 3])})
-    with pytest.raises(ValueError, match="one dimension"):
+    mixed = xr.Dataset(coords={"dimension": ("realization", [2, 3]), "run_id": ("realization", ["a2", "b3"])})
+    with pytest.raises(ValueError, match=r"dimension 2: a2; dimension 3: b3"):
         campaign_dimension(mixed)
-    # without the attribute (an ensemble of mixed runs drops it) the runs' t_E0 tell the dimensions
-    from solver.scene import Scene
-
-    s2, s3 = Scene(n_particles=100), Scene(n_particles=100, dimension=3)
-    coords = {
-        "t_E0": ("realization", [s2.t_E0, s3.t_E0]),
-        "packing_fraction": ("realization", [0.25, 0.25]),
-        "vbar0": ("realization", [s2.vbar0, s3.vbar0]),
-        "diameter": ("realization", [s2.diameter, s3.diameter]),
-    }
-    with pytest.raises(ValueError, match=r"dimension \[2, 3\]"):
-        campaign_dimension(xr.Dataset(coords=coords))
-    only3 = xr.Dataset(coords={k: ("realization", v[1][1:]) for k, v in coords.items()})
-    assert campaign_dimension(only3) == 3
+    # the coordinate wins over an attribute (an ensemble keeps no attribute named like a coordinate)
+    assert (
+        campaign_dimension(xr.Dataset(coords={"dimension": ("realization", [3, 3])}, attrs={"dimension": 2}))
+        == 3
+    )
+    with pytest.raises(ValueError, match="expected 2"):
+        campaign_dimension(xr.Dataset(coords={"dimension": ("realization", [4])}))
     assert decay_prediction(3) == 1.5 and decay_prediction(2) == 1.0
 
 
