@@ -1,0 +1,43 @@
+"""Exit codes of a campaign and stopping on SIGTERM (a batch system's time limit).
+
+:func:`stop_on_sigterm` turns SIGTERM into a request to stop (:func:`study.runner.request_stop`):
+no run is handed out any more, the runs in flight checkpoint at their next sample, and the campaign
+ends with :data:`EXIT_RESUBMIT`. Part of the campaign coordinator (:mod:`study.coordinator`).
+"""
+
+from __future__ import annotations
+
+import signal
+from contextlib import contextmanager
+
+EXIT_OK, EXIT_FAILED_RUNS, EXIT_USAGE, EXIT_LOCKED = 0, 1, 2, 3
+#: Stopped by SIGTERM (a time limit): runs in flight are checkpointed, the campaign is unfinished;
+#: run the same command again (resubmit the job). 75 is EX_TEMPFAIL of sysexits.h.
+EXIT_RESUBMIT = 75
+
+
+@contextmanager
+def stop_on_sigterm():
+    """While active, SIGTERM asks this process to stop the campaign (:func:`study.runner.request_stop`;
+    the loops poll :func:`study.runner.stop_requested`) instead of killing it. The handler only sets
+    a flag; the previous handler is restored afterwards. Outside the main thread (where Python cannot
+    install handlers) it does nothing."""
+    from study import runner
+
+    runner.clear_stop()
+    try:
+        previous = signal.signal(signal.SIGTERM, runner.request_stop)
+    except ValueError:  # not the main thread
+        yield
+        return
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def stop_requested() -> bool:
+    """True once a stop was requested in this process (:func:`study.runner.stop_requested`)."""
+    from study import runner
+
+    return runner.stop_requested()
