@@ -16,7 +16,6 @@ from pathlib import Path
 from typing import Any
 
 from study.record import RunRecord
-from study.runid import canonical_json
 from study.spec import RunSpec
 from study.stopping import stop_requested
 
@@ -165,20 +164,10 @@ class RunExecutor:
         if code == -signal.SIGTERM and stop_requested():
             # SIGTERM reached the helper before it could handle it (while it started): the campaign
             # is stopping, the run is interrupted, not failed (its checkpoint, if any, is intact)
-            from study.runner import INTERRUPTED
+            from study.runner import interrupted_record
 
             self._current = self._proc = self._conn = None
-            return RunRecord(
-                run_id=run.run_id,
-                label=run.label,
-                params=canonical_json(run.identity()),
-                status="pending",
-                attempts=attempt,
-                host=self.host,
-                rank=self.rank,
-                stop_reason=INTERRUPTED,
-                expected_cost=run.expected_cost(),
-            )
+            return interrupted_record(run, attempt=attempt, host=self.host, rank=self.rank)
         how = f"killed by signal {-code}" if code is not None and code < 0 else f"exit code {code}"
         rec = failure_record(
             run,

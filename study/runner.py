@@ -390,17 +390,8 @@ class RunSession:
         """The record of a session stopped by :attr:`should_stop`: ``status = "pending"``,
         ``stop_reason = "interrupted"``; the run's checkpoint (if any) holds everything done."""
         run = self.run
-        rec = RunRecord(
-            run_id=run.run_id,
-            label=run.label,
-            params=canonical_json(run.identity()),
-            status="pending",
-            attempts=self.attempt,
-            host=self.host,
-            rank=self.rank,
-            end_time=time.time(),
-            stop_reason=INTERRUPTED,
-            expected_cost=run.expected_cost(),
+        rec = interrupted_record(
+            run, attempt=self.attempt, host=self.host, rank=self.rank, end_time=time.time()
         )
         if self.sim is None:  # not started
             return rec
@@ -552,6 +543,25 @@ def _fraction(run: RunSpec, tau: float | None, phase: str) -> float:
     return min(1.0, run.expected_cost(tau) / total) if total > 0 else 1.0
 
 
+def interrupted_record(
+    run: RunSpec, *, attempt: int, host: str, rank: int, end_time: float | None = None
+) -> RunRecord:
+    """The record of a run stopped before it began (``status = "pending"``, ``stop_reason =
+    "interrupted"``): its checkpoint, if any, is left as it was."""
+    return RunRecord(
+        run_id=run.run_id,
+        label=run.label,
+        params=canonical_json(run.identity()),
+        status="pending",
+        attempts=attempt,
+        host=host,
+        rank=rank,
+        end_time=end_time,
+        stop_reason=INTERRUPTED,
+        expected_cost=run.expected_cost(),
+    )
+
+
 def failure_record(
     run: RunSpec,
     *,
@@ -591,12 +601,16 @@ def run_safely(
     host: str | None = None,
     attempt: int = 1,
     progress: ProgressFn | None = None,
+    should_stop: Callable[[], bool] | None = None,
 ) -> RunRecord:
-    """:func:`execute_run`, with any exception turned into a failure record (traceback as error)."""
+    """:func:`execute_run` (the same arguments), with any exception turned into a failure record
+    (traceback as error) and ``runs/<id>.failed.json`` (:func:`record_failure`)."""
     host = host or study_io.host_name()
     start, t0 = time.time(), time.perf_counter()
     try:
-        return execute_run(run, directory, rank=rank, host=host, attempt=attempt, progress=progress)
+        return execute_run(
+            run, directory, rank=rank, host=host, attempt=attempt, progress=progress, should_stop=should_stop
+        )
     except Exception:
         rec = failure_record(
             run,

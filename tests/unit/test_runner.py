@@ -387,3 +387,22 @@ def test_stale_temporaries_are_cleaned_and_never_taken_for_runs(runs, campaign):
     assert [p.name for p in layout.run_files(campaign)] == [final.name]
     _clean_stale_temporaries(campaign)
     assert os.listdir(campaign / "runs") == [final.name]
+
+
+def test_run_safely_is_execute_run_with_failures_as_records(runs, campaign):
+    """run_safely takes execute_run's arguments (should_stop too) and returns what it returns; only an
+    exception becomes a failure record. A run stopped before it began gives the same pending record
+    as the helper process's (study.runner.interrupted_record), and leaves the directory untouched."""
+    from study.runner import INTERRUPTED, interrupted_record
+
+    good = runs[0]
+    rec = run_safely(good, campaign, rank=2, host="h", attempt=4, should_stop=lambda: True)
+    assert rec.status == "pending" and rec.stop_reason == INTERRUPTED
+    assert os.listdir(campaign / "runs") == []
+    same = interrupted_record(good, attempt=4, host="h", rank=2, end_time=rec.end_time)
+    assert rec == same
+    again = execute_run(good, campaign, rank=2, host="h", attempt=4, should_stop=lambda: True)
+    assert dataclasses.replace(again, end_time=None) == dataclasses.replace(rec, end_time=None)
+    done = run_safely(good, campaign, rank=2, host="h")
+    assert done.status == "done" and done.rank == 2
+    assert execute_run(good, campaign).skipped  # the file run_safely wrote is the run's file
