@@ -185,10 +185,19 @@ def particle_array(run: Any, name: str) -> np.ndarray | None:
     return None
 
 
+def utc_time(unix: float | None = None) -> str:
+    """A unix time (default: now) as the UTC time of a ``history`` line, ``2026-01-31T12:00:00Z``."""
+    when = (
+        _dt.datetime.now(_dt.timezone.utc)
+        if unix is None
+        else _dt.datetime.fromtimestamp(unix, _dt.timezone.utc)
+    )
+    return when.strftime("%Y-%m-%dT%H:%M:%SZ")
+
+
 def history_line(text: str) -> str:
     """One ``history`` line: ``<UTC time>: <text>`` (CF Sec. 2.6.2)."""
-    now = _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ")
-    return f"{now}: {text}"
+    return f"{utc_time()}: {text}"
 
 
 def append_history(previous: str | None, text: str) -> str:

@@ -156,6 +156,9 @@ class Bookkeeping:
     start_time: float = 0.0  # unix time of the first session's start, s
     equilibration_collisions: int = 0
     resumed: int = 0  # times the run has continued from a checkpoint (this session included)
+    #: ``history`` lines of the earlier sessions of this run (:meth:`RunSession.session_line`); ""
+    #: also for a checkpoint written before sessions were recorded
+    history: str = ""
 
     def to_extra(self) -> dict[str, np.ndarray]:
         return {BOOKKEEPING_KEY: _bytes(json.dumps(dataclasses.asdict(self)))}
@@ -255,6 +258,9 @@ class RunSession:
         self.bk = Bookkeeping(run.run_id, start_time=start_unix)
         if not (self.ckpt.exists() and self.resume()):
             self.equilibrate()
+            self.history = [self.session_line(start_unix, None)]
+        else:
+            self.history = self.earlier_sessions() + [self.session_line(start_unix, self.bk.k)]
 
     def resume(self) -> bool:
         """Restore the engine, series, probe states and bookkeeping from the checkpoint; False (and
@@ -361,7 +367,10 @@ class RunSession:
             for key, value in p.get_state().items():
                 extra[f"state:{p.name}:{key}"] = np.asarray(value)
         bk = dataclasses.replace(
-            self.bk, wall_before=self.wall_now(), advance_wall_time=self.bk.advance_wall_time + advancing
+            self.bk,
+            wall_before=self.wall_now(),
+            advance_wall_time=self.bk.advance_wall_time + advancing,
+            history="\n".join(self.history),
         )
         extra.update(bk.to_extra())
         self.sim.save_checkpoint(self.ckpt, extra=extra)
@@ -379,7 +388,12 @@ class RunSession:
                 variables[name] = (dims, arr, attrs)
         coords = {"tau": (self.tau, _TAU_ATTRS), **self.series.coords}
         record = self.record(stop_reason, wall=self.wall_now(), end_time=time.time())
-        attrs = {**study_io.scene_attrs(self.scene), **self.description(), **record.file_attrs()}
+        attrs = {
+            **study_io.scene_attrs(self.scene),
+            **self.description(),
+            **record.file_attrs(),
+            "history": "\n".join(self.history),
+        }
         study_io.write_run(self.final, coords=coords, variables=variables, attrs=attrs)
         self.ckpt.unlink(missing_ok=True)
         layout.failure_file(self.directory, self.run.run_id).unlink(missing_ok=True)
@@ -410,6 +424,35 @@ class RunSession:
         )
 
     # -- parts --
+    def session_line(self, start: float, resumed_after: int | None) -> str:
+        """The ``history`` line of this session: when it began (UTC), the code (coolgas version and
+        commit), the host and rank, the attempt, and where it began: from the start, or from the
+        checkpoint taken after sample *resumed_after* (k of the tau grid; a checkpoint inside the
+        interval that follows it continues there)."""
+        prov = study_io.provenance()
+        where = (
+            "from the start"
+            if resumed_after is None
+            else f"resumed after sample {resumed_after} of {len(self.tau) - 1} "
+            f"(tau = {float(self.tau[resumed_after]):.6g})"
+        )
+        return (
+            f"{study_io.utc_time(start)}: coolgas {prov['coolgas_version']} (commit {prov['git_commit']}) "
+            f"`study run` on {self.host} (rank {self.rank}), attempt {self.attempt}, {where}"
+        )
+
+    def earlier_sessions(self) -> list[str]:
+        """The ``history`` lines of the sessions before this one, from the checkpoint's bookkeeping;
+        a checkpoint written before sessions were recorded gives one line for them all."""
+        lines = [ln for ln in self.bk.history.splitlines() if ln.strip()]
+        if lines:
+            return lines
+        n = max(self.bk.resumed, 1)  # resumed counts this session: the sessions before it
+        return [
+            f"{study_io.utc_time(self.bk.start_time)}: coolgas `study run`: {n} earlier session(s) "
+            "(not recorded: their checkpoint predates the session lines)"
+        ]
+
     def wall_now(self) -> float:
         return self.bk.wall_before + (time.perf_counter() - self.t_start)
 
