@@ -5,8 +5,8 @@
 into HTML, embeds every figure it links as a base64 PNG, and adds the provenance:
 
 * the report itself: date, host, and this process's coolgas version, git commit and libraries
-  (:func:`study.io.provenance`: numpy, numba, llvmlite, scipy, xarray, netCDF4, h5py, mpi4py and
-  the MPI library's own version string);
+  (:func:`study.io.provenance`: numpy, numba, llvmlite, scipy, xarray, netCDF4 with the netCDF-C
+  and HDF5 libraries under it, h5py, mpi4py and the MPI library's own version string);
 * the runs: what their files recorded (the same keys; every distinct value with the number of runs),
   the hosts they ran on and the dates they ran between;
 * the campaign spec (``DIR/campaign.toml``, the copy ``study run`` keeps).
@@ -48,6 +48,8 @@ PROVENANCE_KEYS = (
     ("scipy_version", "scipy"),
     ("xarray_version", "xarray"),
     ("netCDF4_version", "netCDF4"),
+    ("netcdf_library_version", "netCDF-C library"),
+    ("hdf5_library_version", "HDF5 library (of netCDF4)"),
     ("h5py_version", "h5py"),
     ("mpi4py_version", "mpi4py"),
     ("mpi_library_version", "MPI library"),

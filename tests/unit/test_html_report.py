@@ -289,3 +289,39 @@ def test_a_given_campaigns_report_html_opens_in_headless_chromium():
     campaign = Path(os.environ["COOLGAS_REPORT_DIR"])
     shown = open_in_chromium(campaign, Path("/tmp/report-html-given.png"))
     print(f"{campaign.name}: {len(shown['images'])} images decoded, {len(shown['tables'])} tables")
+
+
+def test_provenance_has_the_netcdf_and_hdf5_libraries_the_run_files_recorded(tmp_path):
+    """The runs' column shows the netCDF-C and HDF5 library versions of the run files (not of the
+    process that makes the report): a value no library here has is shown, counted by runs."""
+    import netCDF4
+
+    paths = write_synthetic_campaign(
+        tmp_path, restitutions=(0.8,), seeds=(0, 1, 2), probes=("energy",), n_particles=200
+    )
+    with netCDF4.Dataset(paths[0], "a") as ds:
+        ds.setncattr("netcdf_library_version", "4.6.0-elsewhere")
+        ds.setncattr("hdf5_library_version", "1.8.99-elsewhere")
+    with netCDF4.Dataset(paths[1], "a") as ds:
+        ds.delncattr("hdf5_library_version")  # a file written before it was recorded
+    report_campaign(tmp_path)
+    prov = render_html(tmp_path)
+    prov = prov[prov.index('<table id="provenance-table">') :]
+    rows = dict(re.findall(r"<tr><th>([^<]+)</th>(.*?)</tr>", prov, flags=re.S))
+    mine = study_io.provenance()
+    netcdf = re.findall(r'<td class="prov">(.*?)</td>', rows["netCDF-C library"], flags=re.S)
+    hdf5 = re.findall(r'<td class="prov">(.*?)</td>', rows["HDF5 library (of netCDF4)"], flags=re.S)
+    assert netcdf[0].splitlines() == [
+        f"{mine['netcdf_library_version']}  [2 of 3 runs]",
+        "4.6.0-elsewhere  [1 of 3 runs]",
+    ]
+    assert sorted(hdf5[0].splitlines()) == sorted(
+        [
+            f"{mine['hdf5_library_version']}  [1 of 3 runs]",
+            "1.8.99-elsewhere  [1 of 3 runs]",
+            "(not recorded)  [1 of 3 runs]",
+        ]
+    )
+    # the report's own column: this process's libraries
+    assert netcdf[1] == mine["netcdf_library_version"] and hdf5[1] == mine["hdf5_library_version"]
+    assert mine["netcdf_library_version"] not in ("", "unknown")
