@@ -26,7 +26,7 @@ def plot_finite_size(fs, paper: dict | None = None):
     bars, the paper's exponent (``paper``: {r: exponent}) as short dashes on the left and -d/2 dotted;
     (c) tau_steep against L / d (log-log) with the fitted power law tau_steep ~ L^z per r.
     """
-    per_case = sorted(fs.per_case, key=lambda cd: (-float(cd[0]["restitution"]), int(cd[0]["n_particles"])))
+    per_case = fs.by_size  # r falling, then N rising
     if not per_case:
         raise ValueError("plot_finite_size: the analysis has no cases")
     sizes = sorted({int(c["n_particles"]) for c, _ in per_case})

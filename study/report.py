@@ -247,9 +247,7 @@ def finite_size_section(results: dict, out: Path, figures: list) -> list[str]:
         f"| r | N | L / d | L / lambda_c | seeds | {head} | -alpha_min (at tau) | tau_steep |",
         "|---|---|---|---|---|" + "---|" * len(wins) + "---|---|",
     ]
-    for case, d in sorted(
-        fs.per_case, key=lambda cd: (-float(cd[0]["restitution"]), int(cd[0]["n_particles"]))
-    ):
+    for case, d in fs.by_size:
         ex = " | ".join(
             f"{format_value(float(d['window_exponent'][k]), '.3f')} +- "
             f"{format_value(float(d['window_exponent_err'][k]), '.3f')}"
@@ -268,7 +266,7 @@ def finite_size_section(results: dict, out: Path, figures: list) -> list[str]:
         "| r | tau_steep ~ L^z: z | " + " | ".join(f"d/L -> 0, tau {lo:g}-{hi:g}" for lo, hi in wins) + " |",
     ]
     lines.append("|---|---|" + "---|" * len(wins))
-    for (r, _nu), tr in sorted(fs.trends.items(), key=lambda kv: -kv[0][0]):
+    for (r, _nu), tr in fs.trends.items():
         z = f"{format_value(tr['z'], '.2f')} +- {format_value(tr['z_err'], '.2f')}"
         ext = " | ".join(
             f"{format_value(e['exponent_inf'], '.3f')} +- {format_value(e['exponent_inf_err'], '.3f')}"

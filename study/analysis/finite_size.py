@@ -206,15 +206,18 @@ class FiniteSize(Analysis):
         return out
 
     def finish(self, ds, per_case):
-        """Trends over N per (restitution, packing fraction): ``{(r, nu): dict}`` with the sizes, the
-        power z of tau_steep ~ L^z with its error, and each window's exponent extrapolated to d/L = 0."""
+        """The cases in the order of the report (:attr:`by_size`: r falling, then N rising; the one
+        sort of the cases) and the trends over N per (restitution, packing fraction): ``{(r, nu):
+        dict}``, r falling (then nu rising), with the sizes, the power z of tau_steep ~ L^z with its
+        error, and each window's exponent extrapolated to d/L = 0."""
+        by_size = sorted(per_case, key=lambda cd: (-float(cd[0]["restitution"]), int(cd[0]["n_particles"])))
         groups: dict[tuple, list] = {}
-        for case, res in per_case:
+        for case, res in by_size:  # N rising within each group
             key = (float(case["restitution"]), float(case.get("packing_fraction", math.nan)))
             groups.setdefault(key, []).append((case, res))
         trends = {}
-        for key, items in sorted(groups.items()):
-            items.sort(key=lambda cr: int(cr[0]["n_particles"]))
+        for key in sorted(groups, key=lambda rn: (-rn[0], rn[1])):
+            items = groups[key]
             L = np.array([float(res["box_length"]) for _, res in items])
             ts = np.array([float(res["tau_steep"]) for _, res in items])
             ts_err = np.array([float(res["tau_steep_err"]) for _, res in items])
@@ -234,12 +237,18 @@ class FiniteSize(Analysis):
                 "z_err": z_err,
                 "extrapolated": extrap,
             }
-        return {"trends": trends}
+        return {"trends": trends, "by_size": by_size}
 
     @computed_property
     def trends(self) -> dict:
-        """Per (restitution, packing_fraction): the trends of :meth:`finish`."""
+        """Per (restitution, packing_fraction), r falling: the trends of :meth:`finish`."""
         return self.stored("trends")
+
+    @computed_property
+    def by_size(self) -> list:
+        """``(case, dataset)`` of every case, r falling, then N rising: the order of the report's
+        table and of the figure."""
+        return self.stored("by_size")
 
     def missing(self, ds) -> list[str]:
         """As the base class, plus a pseudo-variable when the cases do not differ in N: the analysis

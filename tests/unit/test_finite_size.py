@@ -146,3 +146,18 @@ def test_figure_and_report_section(tmp_path):
     assert text.count("| 0.9 | ") == 3 and text.count("| 0.6 | ") == 3
     assert "tau_steep ~ L^z" in text
     assert finite_size_section({}, tmp_path, []) == []
+
+
+def test_cases_are_sorted_once_r_falling_then_n_rising():
+    """by_size (the report's table and the figure) and the trends are in one order: r falling, then N
+    rising, whatever the order of the realizations."""
+    ds = ensemble([40000, 10000, 90000], rs=(0.6, 0.9), seeds=3, tau_s_of_L=lambda L: 1e9)
+    ds = ds.isel(realization=np.random.default_rng(1).permutation(ds.sizes["realization"]))
+    fs = FiniteSize(windows=[(40.0, 1000.0)]).compute(ds)
+    order = [(float(c["restitution"]), int(c["n_particles"])) for c, _ in fs.by_size]
+    assert order == [(0.9, 10000), (0.9, 40000), (0.9, 90000), (0.6, 10000), (0.6, 40000), (0.6, 90000)]
+    assert sorted(map(id, (d for _, d in fs.by_size))) == sorted(map(id, (d for _, d in fs.per_case)))
+    assert list(fs.trends) == [(0.9, NU), (0.6, NU)]
+    for (r, _nu), tr in fs.trends.items():
+        assert tr["n_particles"] == [10000, 40000, 90000]
+        assert tr["box_length"] == [float(d["box_length"]) for c, d in fs.by_size if c["restitution"] == r]
