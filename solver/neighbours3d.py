@@ -236,7 +236,23 @@ def cluster_sizes3(x, L, diam, S):
     """Cluster sizes for each cutoff in 3D: a list of ``(n_clusters,)`` int64 arrays (no particular order).
 
     ``x`` (N, 3) wrapped positions (m), ``diam`` (N,) diameters (m), ``S`` a sequence of cutoffs >= 0.
+    One cell sweep with a union-find per cutoff (:func:`_cluster_roots3`); in a box of fewer than 3
+    cells a side, one pair search at the largest cutoff (:func:`sorted_pairs3`) and a labelling per
+    cutoff (:func:`cluster_labels3`). Both find the same bonds, hence the same clusters.
     """
+    S = np.asarray(S, dtype=np.float64).ravel()
+    diam = np.ascontiguousarray(diam, dtype=np.float64)
+    poly = bool(np.ptp(diam) > 0.0)
+    x = np.ascontiguousarray(x, dtype=np.float64)
+    if x.shape[0] > 0:
+        sizes, counts = _cluster_roots3(x, float(L), diam if poly else diam[:1], poly, 1.0 + S)
+        if counts.size:
+            return np.split(sizes, np.cumsum(counts)[:-1])
+    return _cluster_sizes3_listed(x, L, diam, S)
+
+
+def _cluster_sizes3_listed(x, L, diam, S):
+    """:func:`cluster_sizes3` by the pair list of :func:`sorted_pairs3` and :func:`cluster_labels3`."""
     S = np.asarray(S, dtype=np.float64).ravel()
     diam = np.ascontiguousarray(diam, dtype=np.float64)
     poly = bool(np.ptp(diam) > 0.0)
@@ -247,7 +263,7 @@ def cluster_sizes3(x, L, diam, S):
 
 
 @njit(**JIT)
-def pair_counts3(x, L, edges):
+def _pair_counts3_stencil(x, L, edges):
     """Unordered pairs per separation bin in 3D: ``counts[b]`` pairs with ``edges[b] < r <= edges[b+1]``
     (``r`` scipy's periodic distance, compared as ``r^2`` against ``edges^2``). Needs
     ``edges[-1] < L / 2``. The 3D form of :func:`solver.neighbours.pair_counts`."""
@@ -304,6 +320,285 @@ def pair_counts3(x, L, edges):
                                     b += 1
                                 counts[b] += 1
     return counts
+
+
+# ---- row ranges: the 2D kernels' design in 3D ------------------------------------------------------------
+@njit(**JIT)
+def _forward_rows(k, w, rmax):
+    """The rows of cells a particle meets in the forward half space, cells of side ``w`` searched up to
+    ``k`` cells each way: ``(dy, dz, kx)`` per row, ``kx`` the largest |dx| of a cell of that row whose
+    nearest point is within ``rmax`` (``kx = -1``: the row is left out). Rows in the order of
+    :data:`_S3` (``dz`` then ``dy`` increasing; the own row ``dy = dz = 0`` first, its cells
+    ``dx = 0 .. kx`` only); the cells of a row are ``cx - kx .. cx + kx``.
+
+    A cell at offset ``(dx, dy, dz)`` has its nearest point at ``w sqrt(sum max(|d| - 1, 0)^2)``; with
+    ``rmax <= k w`` every cell at ``|d| <= k`` that can hold a pair within ``rmax`` is kept."""
+    nrow = 1 + k + k * (2 * k + 1)
+    rows = np.empty((nrow, 3), dtype=np.int64)
+    r2 = rmax * rmax
+    m = 0
+    for dz in range(0, k + 1):
+        for dy in range(-k, k + 1):
+            if dz == 0 and dy < 0:
+                continue
+            gy = max(abs(dy) - 1, 0) * w
+            gz = max(abs(dz) - 1, 0) * w
+            kx = -1
+            for dx in range(0, k + 1):
+                gx = max(dx - 1, 0) * w
+                if gx * gx + gy * gy + gz * gz <= r2:
+                    kx = dx
+            rows[m, 0] = dy
+            rows[m, 1] = dz
+            rows[m, 2] = kx
+            m += 1
+    return rows
+
+
+@njit(**JIT)
+def _row_ranges(start, nc, cx, cy, cz, rows, rlo, rhi):
+    """The ranges ``[rlo[q], rhi[q])`` of the cell-sorted arrays met by the particles of cell
+    ``(cx, cy, cz)`` (needs ``nc >= 2 k + 1``), and ``own_end``: the own cell and the cells after it in
+    its row end there (a particle ``a`` meets ``a + 1 .. own_end`` first). Cells in stencil order:
+    rows as :func:`_forward_rows`, within a row ``dx`` increasing (a wrapped cell in its place), so
+    with ``k = 1`` the particles of every cell are met in the order of the half stencil :data:`_S3`.
+    Returns ``(nr, own_end)``."""
+    nr = 0
+    row = (cz * nc + cy) * nc
+    kx = rows[0, 2]
+    if cx + kx < nc:
+        own_end = start[row + cx + kx + 1]
+    else:
+        own_end = start[row + nc]
+        rlo[nr] = start[row]
+        rhi[nr] = start[row + cx + kx - nc + 1]
+        nr += 1
+    for q in range(1, rows.shape[0]):
+        kx = rows[q, 2]
+        if kx < 0:
+            continue
+        ny = cy + rows[q, 0]
+        nz = cz + rows[q, 1]
+        if ny >= nc:
+            ny -= nc
+        elif ny < 0:
+            ny += nc
+        if nz >= nc:
+            nz -= nc
+        r0 = (nz * nc + ny) * nc
+        lo = cx - kx
+        hi = cx + kx
+        if lo < 0:  # cells lo + nc .. nc - 1, then 0 .. hi
+            rlo[nr] = start[r0 + lo + nc]
+            rhi[nr] = start[r0 + nc]
+            nr += 1
+            rlo[nr] = start[r0]
+            rhi[nr] = start[r0 + hi + 1]
+            nr += 1
+        elif hi >= nc:  # cells lo .. nc - 1, then 0 .. hi - nc
+            rlo[nr] = start[r0 + lo]
+            rhi[nr] = start[r0 + nc]
+            nr += 1
+            rlo[nr] = start[r0]
+            rhi[nr] = start[r0 + hi - nc + 1]
+            nr += 1
+        else:
+            rlo[nr] = start[r0 + lo]
+            rhi[nr] = start[r0 + hi + 1]
+            nr += 1
+    return nr, own_end
+
+
+#: The rdf's cells are ``edges[-1] / RDF_SPLIT3`` wide (at least), searched ``RDF_SPLIT3`` cells each way
+#: along rows of cells trimmed to the sphere of r_max (:func:`_forward_rows`).
+RDF_SPLIT3 = 4
+
+
+@njit(**JIT)
+def _pair_counts3_rows(x, L, edges, k):
+    """:func:`pair_counts3` on cells of side ``>= edges[-1] / k`` with row ranges (needs ``nc >= 2k + 1``).
+
+    Every distance of a range is computed first (a branch-free loop), then binned without a
+    data-dependent branch: slot 0 below ``edges[0]``, ``1 + b`` for bin b, ``nb + 1`` beyond
+    ``edges[-1]`` (the design of :func:`solver.neighbours.pair_counts`)."""
+    n = x.shape[0]
+    nb = edges.shape[0] - 1
+    e2 = edges * edges
+    hi2 = e2[nb]
+    e0 = edges[0]
+    inv_dr = nb / (edges[nb] - edges[0])
+    hb = 0.5 * L
+    nc, start, order = cell_list3(x, L, edges[nb] / k)
+    xs, ys, zs = _sorted_copy(x, order)
+    rows = _forward_rows(k, L / nc, edges[nb])
+    rlo = np.empty(2 * rows.shape[0], dtype=np.int64)
+    rhi = np.empty(2 * rows.shape[0], dtype=np.int64)
+    buf = np.empty(n)
+    ext = np.empty(nb + 3)
+    ext[0] = -np.inf
+    ext[1 : nb + 2] = e2
+    ext[nb + 2] = np.inf
+    slots = np.zeros(nb + 2, dtype=np.int64)
+    for cz in range(nc):
+        for cy in range(nc):
+            for cx in range(nc):
+                c = (cz * nc + cy) * nc + cx
+                if start[c] == start[c + 1]:
+                    continue
+                nr, own_end = _row_ranges(start, nc, cx, cy, cz, rows, rlo, rhi)
+                for a in range(start[c], start[c + 1]):
+                    xa = xs[a]
+                    ya = ys[a]
+                    za = zs[a]
+                    m = 0
+                    for q in range(-1, nr):
+                        if q < 0:
+                            b0 = a + 1
+                            b1 = own_end
+                        else:
+                            b0 = rlo[q]
+                            b1 = rhi[q]
+                        for b in range(b0, b1):
+                            dx = xs[b] - xa
+                            dy = ys[b] - ya
+                            dz = zs[b] - za
+                            dx = dx + L if dx < -hb else (dx - L if dx > hb else dx)
+                            dy = dy + L if dy < -hb else (dy - L if dy > hb else dy)
+                            dz = dz + L if dz < -hb else (dz - L if dz > hb else dz)
+                            r2 = dx * dx + dy * dy + dz * dz
+                            buf[m] = r2
+                            m += 1 if r2 <= hi2 else 0  # keep the distances within edges[-1] only
+                    for j in range(m):
+                        r2 = buf[j]
+                        s = int((math.sqrt(r2) - e0) * inv_dr) + 1
+                        s = min(max(s, 0), nb + 1)
+                        while ext[s] >= r2:  # exact: r^2 against the squared edges only
+                            s -= 1
+                        while ext[s + 1] < r2:
+                            s += 1
+                        slots[s] += 1
+    counts = np.empty(nb, dtype=np.int64)
+    for b in range(nb):
+        counts[b] = slots[b + 1]
+    return counts
+
+
+@njit(**JIT)
+def pair_counts3(x, L, edges):
+    """Unordered pairs per separation bin in 3D: ``counts[b]`` pairs with ``edges[b] < r <= edges[b+1]``
+    (``r`` scipy's periodic distance, compared as ``r^2`` against ``edges^2``). Needs
+    ``edges[-1] < L / 2``. The 3D form of :func:`solver.neighbours.pair_counts`.
+
+    Cells of side ``>= edges[-1] / RDF_SPLIT3`` searched as contiguous row ranges of the cell-sorted
+    arrays, the rows trimmed to the sphere of ``edges[-1]`` (:func:`_pair_counts3_rows`); boxes with
+    fewer than ``2 RDF_SPLIT3 + 1`` such cells a side use the half stencil on cells of side
+    ``edges[-1]`` (:func:`_pair_counts3_stencil`). The counts are integers: any visiting order gives
+    the same ones."""
+    k = RDF_SPLIT3
+    if int(L / (edges[edges.shape[0] - 1] / k)) >= 2 * k + 1:
+        return _pair_counts3_rows(x, L, edges, k)
+    return _pair_counts3_stencil(x, L, edges)
+
+
+#: Cells of the fused cluster search hold about this many spheres (side >= the cutoff always).
+CLUSTER_CELL_OCCUPANCY = 0.7
+
+
+@njit(**JIT)
+def _cluster_roots3(x, L, diam, poly, f):
+    """Union-find over the bonds of every cutoff factor ``f[s] = 1 + S[s]`` found in one cell sweep, no
+    pair list: the 3D form of :func:`solver.neighbours._cluster_roots`, one parent array per cutoff.
+
+    The bond test is :func:`cluster_labels3`' (``dx^2 + dy^2 + dz^2 < cut^2``, minimum image of
+    :func:`_min_image`, ``cut = f (d_i + d_j)/2`` or ``f d``); cells of side ``>= max(f) max(d)``
+    holding about :data:`CLUSTER_CELL_OCCUPANCY` spheres, each sphere against the later spheres of its
+    own cell and the next one of its row, and the rows of the forward half stencil, as contiguous
+    ranges of the cell-sorted arrays (:func:`_row_ranges`, ``k = 1``: every cell pair once). Returns
+    ``(sizes, counts)``: the sizes of the clusters of all cutoffs one after the other, ``counts[s]`` of
+    them for cutoff s; both empty when the box has fewer than 3 cells a side (the caller then uses
+    :func:`sorted_pairs3`)."""
+    n = x.shape[0]
+    ns = f.shape[0]
+    dmax = diam[0]
+    for i in range(diam.shape[0]):
+        dmax = max(dmax, diam[i])
+    fmax = f[0]
+    for s in range(ns):
+        fmax = max(fmax, f[s])
+    rcut = fmax * dmax
+    side = max(rcut, (CLUSTER_CELL_OCCUPANCY * L * L * L / max(n, 1)) ** (1.0 / 3.0))
+    if int(L / side) < 3:
+        return np.empty(0, dtype=np.int64), np.empty(0, dtype=np.int64)
+    nc, start, order = cell_list3(x, L, side)
+    xs, ys, zs = _sorted_copy(x, order)
+    ds = np.empty(n if poly else 1)
+    if poly:
+        for a in range(n):
+            ds[a] = diam[order[a]]
+    else:
+        ds[0] = diam[0]
+    cut2 = np.empty(ns)
+    for s in range(ns):
+        cut2[s] = (f[s] * ds[0]) * (f[s] * ds[0])
+    hb = 0.5 * L
+    rcut2 = rcut * rcut
+    parent = np.arange(ns * n)  # cutoff s: entries s n .. s n + n - 1
+    rows = _forward_rows(1, L / nc, rcut)
+    rlo = np.empty(2 * rows.shape[0], dtype=np.int64)
+    rhi = np.empty(2 * rows.shape[0], dtype=np.int64)
+    for cz in range(nc):
+        for cy in range(nc):
+            for cx in range(nc):
+                c = (cz * nc + cy) * nc + cx
+                if start[c] == start[c + 1]:
+                    continue
+                nr, own_end = _row_ranges(start, nc, cx, cy, cz, rows, rlo, rhi)
+                for a in range(start[c], start[c + 1]):
+                    xa = xs[a]
+                    ya = ys[a]
+                    za = zs[a]
+                    for q in range(-1, nr):
+                        if q < 0:
+                            b0 = a + 1
+                            b1 = own_end
+                        else:
+                            b0 = rlo[q]
+                            b1 = rhi[q]
+                        for b in range(b0, b1):
+                            ex = _min_image(xs[b] - xa, L, hb)
+                            ey = _min_image(ys[b] - ya, L, hb)
+                            ez = _min_image(zs[b] - za, L, hb)
+                            r2 = ex * ex + ey * ey + ez * ez
+                            if r2 > rcut2:  # beyond every cutoff (each cut <= rcut)
+                                continue
+                            for s in range(ns):
+                                if poly:
+                                    cut = f[s] * (0.5 * (ds[a] + ds[b]))
+                                    bond = r2 < cut * cut
+                                else:
+                                    bond = r2 < cut2[s]
+                                if bond:
+                                    ri = _find(parent, s * n + a)
+                                    rj = _find(parent, s * n + b)
+                                    if ri != rj:
+                                        if ri < rj:
+                                            parent[rj] = ri
+                                        else:
+                                            parent[ri] = rj
+    counts = np.zeros(ns, dtype=np.int64)
+    size = np.zeros(n, dtype=np.int64)
+    out = np.empty(ns * n, dtype=np.int64)
+    m = 0
+    for s in range(ns):
+        size[:] = 0
+        for i in range(n):
+            size[_find(parent, s * n + i) - s * n] += 1
+        for i in range(n):
+            if size[i] > 0:
+                out[m] = size[i]
+                m += 1
+                counts[s] += 1
+    return out[:m].copy(), counts
 
 
 # ---- Steinhardt bond order q6 -------------------------------------------------------------------------
@@ -457,6 +752,117 @@ def q6_bonds(order, pa, pb, pdx, pdy, pdz, rcut, re, im, threshold):
     return bonds
 
 
+@njit(**JIT)
+def q6_sweep(x, L, rcut, threshold):
+    """:func:`q6_vectors` and :func:`q6_bonds` of :func:`sorted_pairs3` ``(x, L, rcut)`` in one cell
+    sweep: ``(re, im, nnb, bonds)`` in particle order, or four empty arrays when the box has fewer
+    than 3 cells a side (the caller then uses the pair list).
+
+    The cells are those of :func:`sorted_pairs3`; each sphere meets the later spheres of its own cell
+    and its row and the rows of the half stencil as contiguous ranges (:func:`_row_ranges`, ``k = 1``),
+    in the order of the stencil :data:`_S3`. A sum ``q_6m(i)`` only receives the bonds of sphere i,
+    and these come in the order of the pair list (the spheres of a cell one after the other, each
+    with its later partners in stencil order; a sphere of another cell once per sphere of this one):
+    every sum sees the same terms in the same order as in :func:`q6_vectors`, so the same bits. The
+    sweep keeps the bonds (cell-order indices only); the test of :func:`q6_bonds` (symmetric in i
+    and j) is then made on them, with the q_6m in cell order."""
+    n = x.shape[0]
+    side = max(rcut, (CELL_OCCUPANCY * L * L * L / max(n, 1)) ** (1.0 / 3.0))
+    if int(L / side) < 3:
+        e = np.empty((0, 7))
+        return e, e.copy(), np.empty(0, dtype=np.int64), np.empty(0, dtype=np.int64)
+    nc, start, order = cell_list3(x, L, side)
+    xs, ys, zs = _sorted_copy(x, order)
+    rows = _forward_rows(1, L / nc, rcut)
+    rlo = np.empty(2 * rows.shape[0], dtype=np.int64)
+    rhi = np.empty(2 * rows.shape[0], dtype=np.int64)
+    r2c = rcut * rcut
+    hb = 0.5 * L
+    sre = np.zeros((n, 7))
+    sim = np.zeros((n, 7))
+    snb = np.zeros(n, dtype=np.int64)
+    yr = np.empty(7)
+    yi = np.empty(7)
+    pa = np.empty(max(16, 4 * n), dtype=np.int64)
+    pb = np.empty(pa.shape[0], dtype=np.int64)
+    npair = 0
+    for cz in range(nc):
+        for cy in range(nc):
+            for cx in range(nc):
+                c = (cz * nc + cy) * nc + cx
+                if start[c] == start[c + 1]:
+                    continue
+                nr, own_end = _row_ranges(start, nc, cx, cy, cz, rows, rlo, rhi)
+                for a in range(start[c], start[c + 1]):
+                    xa = xs[a]
+                    ya = ys[a]
+                    za = zs[a]
+                    for q in range(-1, nr):
+                        if q < 0:
+                            b0 = a + 1
+                            b1 = own_end
+                        else:
+                            b0 = rlo[q]
+                            b1 = rhi[q]
+                        for b in range(b0, b1):
+                            dx = _min_image(xs[b] - xa, L, hb)
+                            dy = _min_image(ys[b] - ya, L, hb)
+                            dz = _min_image(zs[b] - za, L, hb)
+                            r2 = dx * dx + dy * dy + dz * dz
+                            if r2 > r2c or r2 == 0.0:
+                                continue
+                            _y6(dx, dy, dz, r2, yr, yi)
+                            for m in range(7):
+                                sre[a, m] += yr[m]
+                                sim[a, m] += yi[m]
+                                sre[b, m] += yr[m]
+                                sim[b, m] += yi[m]
+                            snb[a] += 1
+                            snb[b] += 1
+                            if npair == pa.shape[0]:  # more bonds than room: grow
+                                pa = np.concatenate((pa, np.empty_like(pa)))
+                                pb = np.concatenate((pb, np.empty_like(pb)))
+                            pa[npair] = a
+                            pb[npair] = b
+                            npair += 1
+    # the q_6m (cell order) and their norms, computed as q6_vectors and q6_bonds compute them
+    norm = np.zeros(n)
+    for a in range(n):
+        if snb[a] > 0:
+            for m in range(7):
+                sre[a, m] = sre[a, m] / snb[a]
+                sim[a, m] = sim[a, m] / snb[a]
+        s = sre[a, 0] * sre[a, 0] + sim[a, 0] * sim[a, 0]
+        for m in range(1, 7):
+            s += 2.0 * (sre[a, m] * sre[a, m] + sim[a, m] * sim[a, m])
+        norm[a] = math.sqrt(s)
+    bonds = np.zeros(n, dtype=np.int64)
+    for k in range(npair):
+        a = pa[k]
+        b = pb[k]
+        if norm[a] == 0.0 or norm[b] == 0.0:
+            continue
+        s = sre[a, 0] * sre[b, 0] + sim[a, 0] * sim[b, 0]
+        for m in range(1, 7):
+            s += 2.0 * (sre[a, m] * sre[b, m] + sim[a, m] * sim[b, m])
+        if s / (norm[a] * norm[b]) > threshold:
+            bonds[a] += 1
+            bonds[b] += 1
+    re = np.zeros((n, 7))
+    im = np.zeros((n, 7))
+    nnb = np.zeros(n, dtype=np.int64)
+    bp = np.zeros(n, dtype=np.int64)
+    for a in range(n):
+        p = order[a]
+        nnb[p] = snb[a]
+        bp[p] = bonds[a]
+        if snb[a] > 0:
+            for m in range(7):
+                re[p, m] = sre[a, m]
+                im[p, m] = sim[a, m]
+    return re, im, nnb, bp
+
+
 # ---- the scipy implementations these kernels agree with (reference for tests) --------------------------
 def ckdtree_pair_counts3(x, L, edges):
     """Unordered pair counts per bin by ``cKDTree.count_neighbors`` in 3D (the test reference)."""
@@ -465,3 +871,38 @@ def ckdtree_pair_counts3(x, L, edges):
     tree = cKDTree(x, boxsize=L)
     counts = tree.count_neighbors(tree, edges, cumulative=False)
     return np.asarray(counts[1:], dtype=np.int64) // 2
+
+
+@njit(**JIT)
+def box_sums3(x, v, v2, m, b, nb):
+    """Per-box count, mass, momentum (x, y, z) and kinetic energy of the 3D ``flow`` probe, one pass.
+
+    Box ``(iz, iy, ix)`` with ``ix = min(int(x / b), nb - 1)`` (the same for y, z); returns six
+    ``(nb, nb, nb)`` arrays indexed ``[iz, iy, ix]``: count (int64), sum m, sum m v_x, sum m v_y,
+    sum m v_z, sum ``(m / 2) v2`` (float64), ``v2 = numpy.einsum('ij,ij->i', v, v)`` given (numpy
+    adds the three squares in an order of its own). Each sum adds the particles in index order with
+    the terms computed as the ``numpy.bincount(c, weights=...)`` calls it replaces computed them
+    (``m * v_a``, ``0.5 * m * v2``), so the bits are theirs (the 3D form of
+    :func:`solver.neighbours.box_sums`)."""
+    n = x.shape[0]
+    cnt = np.zeros((nb, nb, nb), dtype=np.int64)
+    mass = np.zeros((nb, nb, nb))
+    jx = np.zeros((nb, nb, nb))
+    jy = np.zeros((nb, nb, nb))
+    jz = np.zeros((nb, nb, nb))
+    ke = np.zeros((nb, nb, nb))
+    for i in range(n):
+        ix = min(int(x[i, 0] / b), nb - 1)
+        iy = min(int(x[i, 1] / b), nb - 1)
+        iz = min(int(x[i, 2] / b), nb - 1)
+        mi = m[i]
+        vx = v[i, 0]
+        vy = v[i, 1]
+        vz = v[i, 2]
+        cnt[iz, iy, ix] += 1
+        mass[iz, iy, ix] += mi
+        jx[iz, iy, ix] += mi * vx
+        jy[iz, iy, ix] += mi * vy
+        jz[iz, iy, ix] += mi * vz
+        ke[iz, iy, ix] += (0.5 * mi) * v2[i]
+    return cnt, mass, jx, jy, jz, ke

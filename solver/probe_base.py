@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from typing import Any
 
@@ -19,11 +20,92 @@ def sim_velocities(sim) -> np.ndarray:
     return np.ascontiguousarray(sim.velocities, dtype=np.float64)
 
 
+def _state_key(sim) -> tuple:
+    """What changes whenever a simulation advances: its time and collision count."""
+    return (float(getattr(sim, "t", math.nan)), int(getattr(sim, "collisions", -1)))
+
+
+class SampleData:
+    """The arrays of one sample that several probes read, each read from the simulation once:
+    :func:`sim_positions`, :func:`sim_velocities` and the positions folded into [0, L) by
+    :func:`solver.neighbours.wrapped`. The probes only read them (never write into them), so a probe
+    sees the bits it would read itself."""
+
+    __slots__ = ("sim", "key", "_pos", "_vel", "_wrapped")
+
+    def __init__(self, sim):
+        self.sim = sim
+        self.key = _state_key(sim)
+        self._pos = self._vel = None
+        self._wrapped: dict[float, np.ndarray] = {}
+
+    def positions(self) -> np.ndarray:
+        if self._pos is None:
+            self._pos = sim_positions(self.sim)
+        return self._pos
+
+    def velocities(self) -> np.ndarray:
+        if self._vel is None:
+            self._vel = sim_velocities(self.sim)
+        return self._vel
+
+    def wrapped_positions(self, L: float) -> np.ndarray:
+        """:func:`solver.neighbours.wrapped` of :meth:`positions` (contiguous float64)."""
+        x = self._wrapped.get(L)
+        if x is None:
+            from solver.neighbours import wrapped
+
+            x = self._wrapped[L] = np.ascontiguousarray(wrapped(self.positions(), L))
+        return x
+
+
+class SampleCache:
+    """One :class:`SampleData` shared by the probes of a sample (given to the probes of one
+    :func:`solver.probes.make_probes` list).
+
+    The probes of a run are sampled one after the other at each sample; the first of them that reads
+    shared data (the ``leader``) starts a new :class:`SampleData` at every sample, and the others reuse
+    it while the simulation is the same object at the same time and collision count (a probe sampled
+    on its own, or on another simulation, reads afresh)."""
+
+    __slots__ = ("leader", "data")
+
+    def __init__(self):
+        self.leader = None
+        self.data: SampleData | None = None
+
+    def get(self, probe, sim) -> SampleData:
+        d = self.data
+        if probe is self.leader or d is None or d.sim is not sim or d.key != _state_key(sim):
+            d = self.data = SampleData(sim)
+        return d
+
+
+def share_sample_data(probes) -> None:
+    """Give the probes one :class:`SampleCache`, led by the first of them that reads shared data."""
+    cache = SampleCache()
+    for p in probes:
+        if p.shares_sample_data:
+            if cache.leader is None:
+                cache.leader = p
+            p._sample_cache = cache
+
+
 class Probe:
     """Base class: a probe that needs no bookkeeping, has no memory and no extra variables."""
 
     name: str = ""
     bookkeeping: frozenset = frozenset()
+    #: True for a probe whose :meth:`sample` reads :meth:`sample_data` (positions, velocities).
+    shares_sample_data: bool = False
+
+    def sample_data(self, sim) -> SampleData:
+        """This sample's shared arrays (:class:`SampleData`); call it once, at the start of
+        :meth:`sample`. Without a shared cache (a probe made on its own) every call reads afresh."""
+        cache = self.__dict__.get("_sample_cache")
+        if cache is None:
+            return SampleData(sim)
+        return cache.get(self, sim)
 
     def __init__(self, scene, options: Mapping[str, Any]):
         self.scene = scene

@@ -50,7 +50,7 @@ from typing import Any
 
 import numpy as np
 
-from solver.probe_base import Probe, sim_positions, sim_velocities
+from solver.probe_base import Probe, share_sample_data
 from solver.probes_structure import STRUCTURE_DEFAULTS, ClusterProbe, FlowProbe, OrderProbe
 
 PROBE_NAMES = ("energy", "clusters", "rdf", "collision_counts", "snapshot", "velocity", "flow", "order")
@@ -252,8 +252,10 @@ class PairCorrelationProbe(Probe):
         counts = pair_counts(x, self._L, self._edges * self._d)
         return counts.astype(np.float64) / self._ideal
 
+    shares_sample_data = True
+
     def sample(self, sim, k, tau):
-        return {"g": self.pair_correlation(sim_positions(sim))}
+        return {"g": self.pair_correlation(self.sample_data(sim).positions())}
 
 
 class _IntervalCounts:
@@ -593,7 +595,13 @@ class SnapshotProbe(Probe):
     def variables(self):
         return {}
 
+    shares_sample_data = True
+
     def sample(self, sim, k, tau):
+        return self._sample(sim, self.sample_data(sim), tau)
+
+    def _sample(self, sim, data, tau):
+        """:meth:`sample` with this sample's shared arrays ``data`` (read only when a snapshot is due)."""
         prev_counts, prev_t, prev_tau = self._memory.prev_counts, self._memory.prev_t, self._prev_tau
         counts = np.asarray(sim.collision_counts, dtype=np.int64)
         t = float(sim.t)
@@ -601,7 +609,7 @@ class SnapshotProbe(Probe):
         pending = np.isnan(self._tau)
         due = pending & (self._requested <= tau * tol)
         if np.any(due):
-            pos = _wrapped_positions(sim_positions(sim), self.scene.box_length)
+            pos = _wrapped_positions(data.positions(), self.scene.box_length)
             for i in np.flatnonzero(due):
                 if np.isfinite(self._start_t[i]):
                     c0, t0, tau0 = self._start_counts[i], self._start_t[i], self._start_tau[i]
@@ -853,8 +861,10 @@ class VelocityProbe(Probe):
             return np.full(e.shape, np.nan)
         return e * (e.size / total)
 
+    shares_sample_data = True
+
     def sample(self, sim, k, tau):
-        v = sim_velocities(sim)
+        v = self.sample_data(sim).velocities()
         hist = np.zeros(self._nbin, dtype=np.int64)
         m2, m3, over = self._kernel(v, self._m, 1.0 / self.options["dc"], hist)
         n = v.shape[0]
@@ -942,5 +952,8 @@ def make_probes(
 
         classes = forms_3d(_PROBE_CLASSES)
         check_dimension(names, scene, classes)
-        return [classes[n](scene, resolved[n]) for n in names]
-    return [_PROBE_CLASSES[n](scene, resolved[n]) for n in names]
+        probes = [classes[n](scene, resolved[n]) for n in names]
+    else:
+        probes = [_PROBE_CLASSES[n](scene, resolved[n]) for n in names]
+    share_sample_data(probes)  # positions and velocities read once per sample (solver/probe_base.py)
+    return probes

@@ -155,11 +155,11 @@ def _on_2d_classes(base: Mapping[str, type]) -> dict[str, type]:
             super().__init__(scene, options)
             self._z = np.full_like(self._x, np.nan)
 
-        def sample(self, sim, k, tau):
+        def _sample(self, sim, data, tau):
             due = np.isnan(self._tau) & (self._requested <= tau * (1.0 + 1e-9))
-            out = super().sample(sim, k, tau)
+            out = super()._sample(sim, data, tau)
             if np.any(due):
-                z = _wrapped_positions(sim.positions, self.scene.box_length)[:, 2]
+                z = data.wrapped_positions(self.scene.box_length)[:, 2]
                 for i in np.flatnonzero(due):
                     self._z[i] = z
             return out
@@ -208,7 +208,7 @@ def _on_2d_classes(base: Mapping[str, type]) -> dict[str, type]:
             return 1.5 * super().reduced_speed_squared(velocities)
 
         def sample(self, sim, k, tau):
-            v = np.ascontiguousarray(sim.velocities, dtype=np.float64)
+            v = self.sample_data(sim).velocities()
             hist = np.zeros(self._nbin, dtype=np.int64)
             m2, m3, over = self._kernel(v, self._m, 1.0 / self.options["dc"], hist)
             n = v.shape[0]
@@ -295,18 +295,14 @@ class FlowProbe3(FlowProbe):
 
     def fields(self, sim):
         """Per-box count, mass, momentum (3) and kinetic energy, (nb, nb, nb) each, indexed [z, y, x]."""
-        nb = self._nb
-        x = _wrapped_positions(sim.positions, self._L)
-        v = np.asarray(sim.velocities, dtype=np.float64)
-        i = [np.minimum((x[:, a] / self._b).astype(np.int64), nb - 1) for a in range(3)]
-        c = (i[2] * nb + i[1]) * nb + i[0]
-        m = self._m
-        size, g = nb**3, (nb, nb, nb)
-        cnt = np.bincount(c, minlength=size).reshape(g)
-        mass = np.bincount(c, weights=m, minlength=size).reshape(g)
-        jx, jy, jz = (np.bincount(c, weights=m * v[:, a], minlength=size).reshape(g) for a in range(3))
-        ke = np.bincount(c, weights=0.5 * m * np.einsum("ij,ij->i", v, v), minlength=size).reshape(g)
-        return cnt, mass, jx, jy, jz, ke
+        from solver.neighbours3d import box_sums3
+
+        data = self.sample_data(sim)
+        x = data.wrapped_positions(self._L)
+        v = data.velocities()
+        # one pass over the particles (the bits of six numpy.bincount calls; |v|^2 from numpy's einsum)
+        v2 = np.einsum("ij,ij->i", v, v)
+        return box_sums3(x, v, v2, self._m, float(self._b), int(self._nb))
 
     def sample(self, sim, k, tau):
         cnt, mass, jx, jy, jz, ke = self.fields(sim)
@@ -464,11 +460,15 @@ class OrderProbe3(OrderProbe):
         """(q6 (N,), Q6 global, neighbour counts (N,) int64, solid-like bonds (N,) int64) for (N, 3) in m."""
         from solver import neighbours3d as nb3
 
-        x = _wrapped_positions(positions, self._L)
-        pairs = nb3.sorted_pairs3(x, self._L, self._rc)
-        re, im, nnb = nb3.q6_vectors(*pairs, self._rc)
+        x = np.ascontiguousarray(_wrapped_positions(positions, self._L))
+        threshold = float(self.options["threshold"])
+        # the sums of q6_vectors in their order and the bonds of q6_bonds in one sweep (the same bits)
+        re, im, nnb, bonds = nb3.q6_sweep(x, self._L, self._rc, threshold)
+        if nnb.size != x.shape[0]:  # fewer than 3 cells a side: the pair list
+            pairs = nb3.sorted_pairs3(x, self._L, self._rc)
+            re, im, nnb = nb3.q6_vectors(*pairs, self._rc)
+            bonds = nb3.q6_bonds(*pairs, self._rc, re, im, threshold)
         q = nb3.q6_local(re, im)
-        bonds = nb3.q6_bonds(*pairs, self._rc, re, im, float(self.options["threshold"]))
         total = float(nnb.sum())
         if total > 0:
             gre = (nnb[:, None] * re).sum(axis=0) / total
@@ -483,7 +483,7 @@ class OrderProbe3(OrderProbe):
         raise ValueError("probe 'order': psi6 has no form in dimension 3 (use q6)")
 
     def sample(self, sim, k, tau):
-        q, Q, nnb, bonds = self.q6(sim.positions)
+        q, Q, nnb, bonds = self.q6(self.sample_data(sim).positions())
         n = q.size
         crystal = bonds >= self.options["min_neighbours"]
         big = np.iinfo(np.int16).max

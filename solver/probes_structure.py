@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from solver.probe_base import Probe, sim_positions, sim_velocities
+from solver.probe_base import Probe
 
 #: taus at which ``flow`` and ``order`` keep per-box / per-particle fields: the snapshot probe's
 #: default taus (solver.probes.PROBE_DEFAULTS["snapshot"]), so that the fields go with its positions.
@@ -270,8 +270,10 @@ class ClusterProbe(Probe):
         n = float(sizes.sum())
         return n / sizes.size, int(sizes.max()), float(np.sum(sizes.astype(np.float64) ** 2) / n)
 
+    shares_sample_data = True
+
     def sample(self, sim, k, tau):
-        all_sizes = self.cluster_sizes_all(sim_positions(sim))
+        all_sizes = self.cluster_sizes_all(self.sample_data(sim).positions())
         mean, mmax, wmean = self._moments(all_sizes[0])
         # clusters of each size 0 .. N, summed over the bins [e_b, e_b+1) (O(N), no search)
         e = self._edges
@@ -461,12 +463,15 @@ class FlowProbe(Probe):
             ),
         }
 
+    shares_sample_data = True
+
     def fields(self, sim):
         """Per-box count, mass, momentum (2) and kinetic energy, (nb, nb) each, indexed [box_y, box_x]."""
         from solver.neighbours import box_sums
 
-        x = _wrapped_positions(sim_positions(sim), self._L)
-        v = sim_velocities(sim)
+        data = self.sample_data(sim)
+        x = data.wrapped_positions(self._L)  # _wrapped_positions of sim_positions
+        v = data.velocities()
         # one pass over the particles (the bits of five numpy.bincount calls)
         return box_sums(x, v, self._m, float(self._b), int(self._nb))
 
@@ -680,8 +685,10 @@ class OrderProbe(Probe):
         re, im, nnb = neighbours.bond_order_sweep(x, self._L, self._rc)
         return re + 1j * im, nnb
 
+    shares_sample_data = True
+
     def sample(self, sim, k, tau):
-        psi, nnb = self.psi6(sim_positions(sim))
+        psi, nnb = self.psi6(self.sample_data(sim).positions())
         a = np.abs(psi)
         n = a.size
         crystal = (a > self.options["threshold"]) & (nnb >= self.options["min_neighbours"])
