@@ -356,13 +356,19 @@ def _forward_rows(k, w, rmax):
 
 
 @njit(**JIT)
-def _row_ranges(start, nc, cx, cy, cz, rows, rlo, rhi):
+def _row_ranges(start, nc, cx, cy, cz, rows, L, rlo, rhi, sh):
     """The ranges ``[rlo[q], rhi[q])`` of the cell-sorted arrays met by the particles of cell
     ``(cx, cy, cz)`` (needs ``nc >= 2 k + 1``), and ``own_end``: the own cell and the cells after it in
     its row end there (a particle ``a`` meets ``a + 1 .. own_end`` first). Cells in stencil order:
     rows as :func:`_forward_rows`, within a row ``dx`` increasing (a wrapped cell in its place), so
     with ``k = 1`` the particles of every cell are met in the order of the half stencil :data:`_S3`.
-    Returns ``(nr, own_end)``."""
+
+    ``sh[q]`` is the periodic image of range q: ``(sx, sy, sz)`` in ``{-L, 0, L}``, ``+L`` where the
+    row or cell wrapped past the upper face (the partner's coordinate is smaller by L), ``-L`` past
+    the lower one. For a pair within ``k w`` (w the cell side) ``x_b - x_a + s`` is the minimum image
+    that ``d - L rint(d / L)`` or a wrap by ``L`` when ``|d| > L/2`` gives (the same floating-point
+    operation: ``d + L``, ``d - L`` or ``d``): with ``nc >= 2k + 1`` every other image is farther than
+    ``L - (k + 1) w >= k w``. Returns ``(nr, own_end)``."""
     nr = 0
     row = (cz * nc + cy) * nc
     kx = rows[0, 2]
@@ -372,6 +378,9 @@ def _row_ranges(start, nc, cx, cy, cz, rows, rlo, rhi):
         own_end = start[row + nc]
         rlo[nr] = start[row]
         rhi[nr] = start[row + cx + kx - nc + 1]
+        sh[nr, 0] = L
+        sh[nr, 1] = 0.0
+        sh[nr, 2] = 0.0
         nr += 1
     for q in range(1, rows.shape[0]):
         kx = rows[q, 2]
@@ -379,39 +388,59 @@ def _row_ranges(start, nc, cx, cy, cz, rows, rlo, rhi):
             continue
         ny = cy + rows[q, 0]
         nz = cz + rows[q, 1]
+        sy = 0.0
+        sz = 0.0
         if ny >= nc:
             ny -= nc
+            sy = L
         elif ny < 0:
             ny += nc
+            sy = -L
         if nz >= nc:
             nz -= nc
+            sz = L
         r0 = (nz * nc + ny) * nc
         lo = cx - kx
         hi = cx + kx
         if lo < 0:  # cells lo + nc .. nc - 1, then 0 .. hi
             rlo[nr] = start[r0 + lo + nc]
             rhi[nr] = start[r0 + nc]
+            sh[nr, 0] = -L
+            sh[nr, 1] = sy
+            sh[nr, 2] = sz
             nr += 1
             rlo[nr] = start[r0]
             rhi[nr] = start[r0 + hi + 1]
+            sh[nr, 0] = 0.0
+            sh[nr, 1] = sy
+            sh[nr, 2] = sz
             nr += 1
         elif hi >= nc:  # cells lo .. nc - 1, then 0 .. hi - nc
             rlo[nr] = start[r0 + lo]
             rhi[nr] = start[r0 + nc]
+            sh[nr, 0] = 0.0
+            sh[nr, 1] = sy
+            sh[nr, 2] = sz
             nr += 1
             rlo[nr] = start[r0]
             rhi[nr] = start[r0 + hi - nc + 1]
+            sh[nr, 0] = L
+            sh[nr, 1] = sy
+            sh[nr, 2] = sz
             nr += 1
         else:
             rlo[nr] = start[r0 + lo]
             rhi[nr] = start[r0 + hi + 1]
+            sh[nr, 0] = 0.0
+            sh[nr, 1] = sy
+            sh[nr, 2] = sz
             nr += 1
     return nr, own_end
 
 
 #: The rdf's cells are ``edges[-1] / RDF_SPLIT3`` wide (at least), searched ``RDF_SPLIT3`` cells each way
 #: along rows of cells trimmed to the sphere of r_max (:func:`_forward_rows`).
-RDF_SPLIT3 = 4
+RDF_SPLIT3 = 3
 
 
 @njit(**JIT)
@@ -427,12 +456,12 @@ def _pair_counts3_rows(x, L, edges, k):
     hi2 = e2[nb]
     e0 = edges[0]
     inv_dr = nb / (edges[nb] - edges[0])
-    hb = 0.5 * L
     nc, start, order = cell_list3(x, L, edges[nb] / k)
     xs, ys, zs = _sorted_copy(x, order)
     rows = _forward_rows(k, L / nc, edges[nb])
     rlo = np.empty(2 * rows.shape[0], dtype=np.int64)
     rhi = np.empty(2 * rows.shape[0], dtype=np.int64)
+    sh = np.empty((2 * rows.shape[0], 3))
     buf = np.empty(n)
     ext = np.empty(nb + 3)
     ext[0] = -np.inf
@@ -445,7 +474,7 @@ def _pair_counts3_rows(x, L, edges, k):
                 c = (cz * nc + cy) * nc + cx
                 if start[c] == start[c + 1]:
                     continue
-                nr, own_end = _row_ranges(start, nc, cx, cy, cz, rows, rlo, rhi)
+                nr, own_end = _row_ranges(start, nc, cx, cy, cz, rows, L, rlo, rhi, sh)
                 for a in range(start[c], start[c + 1]):
                     xa = xs[a]
                     ya = ys[a]
@@ -455,16 +484,19 @@ def _pair_counts3_rows(x, L, edges, k):
                         if q < 0:
                             b0 = a + 1
                             b1 = own_end
+                            sx = sy = sz = 0.0
                         else:
                             b0 = rlo[q]
                             b1 = rhi[q]
+                            sx = sh[q, 0]
+                            sy = sh[q, 1]
+                            sz = sh[q, 2]
                         for b in range(b0, b1):
-                            dx = xs[b] - xa
-                            dy = ys[b] - ya
-                            dz = zs[b] - za
-                            dx = dx + L if dx < -hb else (dx - L if dx > hb else dx)
-                            dy = dy + L if dy < -hb else (dy - L if dy > hb else dy)
-                            dz = dz + L if dz < -hb else (dz - L if dz > hb else dz)
+                            # the image of the range (_row_ranges): scipy's wrap for every pair within
+                            # edges[-1]; a farther pair is farther in any image (not counted either way)
+                            dx = (xs[b] - xa) + sx
+                            dy = (ys[b] - ya) + sy
+                            dz = (zs[b] - za) + sz
                             r2 = dx * dx + dy * dy + dz * dz
                             buf[m] = r2
                             m += 1 if r2 <= hi2 else 0  # keep the distances within edges[-1] only
@@ -540,19 +572,19 @@ def _cluster_roots3(x, L, diam, poly, f):
     cut2 = np.empty(ns)
     for s in range(ns):
         cut2[s] = (f[s] * ds[0]) * (f[s] * ds[0])
-    hb = 0.5 * L
     rcut2 = rcut * rcut
     parent = np.arange(ns * n)  # cutoff s: entries s n .. s n + n - 1
     rows = _forward_rows(1, L / nc, rcut)
     rlo = np.empty(2 * rows.shape[0], dtype=np.int64)
     rhi = np.empty(2 * rows.shape[0], dtype=np.int64)
+    sh = np.empty((2 * rows.shape[0], 3))
     for cz in range(nc):
         for cy in range(nc):
             for cx in range(nc):
                 c = (cz * nc + cy) * nc + cx
                 if start[c] == start[c + 1]:
                     continue
-                nr, own_end = _row_ranges(start, nc, cx, cy, cz, rows, rlo, rhi)
+                nr, own_end = _row_ranges(start, nc, cx, cy, cz, rows, L, rlo, rhi, sh)
                 for a in range(start[c], start[c + 1]):
                     xa = xs[a]
                     ya = ys[a]
@@ -561,13 +593,18 @@ def _cluster_roots3(x, L, diam, poly, f):
                         if q < 0:
                             b0 = a + 1
                             b1 = own_end
+                            sx = sy = sz = 0.0
                         else:
                             b0 = rlo[q]
                             b1 = rhi[q]
+                            sx = sh[q, 0]
+                            sy = sh[q, 1]
+                            sz = sh[q, 2]
                         for b in range(b0, b1):
-                            ex = _min_image(xs[b] - xa, L, hb)
-                            ey = _min_image(ys[b] - ya, L, hb)
-                            ez = _min_image(zs[b] - za, L, hb)
+                            # the image of the range: _min_image's for every pair within rcut
+                            ex = (xs[b] - xa) + sx
+                            ey = (ys[b] - ya) + sy
+                            ez = (zs[b] - za) + sz
                             r2 = ex * ex + ey * ey + ez * ez
                             if r2 > rcut2:  # beyond every cutoff (each cut <= rcut)
                                 continue
@@ -776,8 +813,8 @@ def q6_sweep(x, L, rcut, threshold):
     rows = _forward_rows(1, L / nc, rcut)
     rlo = np.empty(2 * rows.shape[0], dtype=np.int64)
     rhi = np.empty(2 * rows.shape[0], dtype=np.int64)
+    sh = np.empty((2 * rows.shape[0], 3))
     r2c = rcut * rcut
-    hb = 0.5 * L
     sre = np.zeros((n, 7))
     sim = np.zeros((n, 7))
     snb = np.zeros(n, dtype=np.int64)
@@ -792,7 +829,7 @@ def q6_sweep(x, L, rcut, threshold):
                 c = (cz * nc + cy) * nc + cx
                 if start[c] == start[c + 1]:
                     continue
-                nr, own_end = _row_ranges(start, nc, cx, cy, cz, rows, rlo, rhi)
+                nr, own_end = _row_ranges(start, nc, cx, cy, cz, rows, L, rlo, rhi, sh)
                 for a in range(start[c], start[c + 1]):
                     xa = xs[a]
                     ya = ys[a]
@@ -801,13 +838,18 @@ def q6_sweep(x, L, rcut, threshold):
                         if q < 0:
                             b0 = a + 1
                             b1 = own_end
+                            sx = sy = sz = 0.0
                         else:
                             b0 = rlo[q]
                             b1 = rhi[q]
+                            sx = sh[q, 0]
+                            sy = sh[q, 1]
+                            sz = sh[q, 2]
                         for b in range(b0, b1):
-                            dx = _min_image(xs[b] - xa, L, hb)
-                            dy = _min_image(ys[b] - ya, L, hb)
-                            dz = _min_image(zs[b] - za, L, hb)
+                            # the image of the range: _min_image's for every pair within rcut
+                            dx = (xs[b] - xa) + sx
+                            dy = (ys[b] - ya) + sy
+                            dz = (zs[b] - za) + sz
                             r2 = dx * dx + dy * dy + dz * dz
                             if r2 > r2c or r2 == 0.0:
                                 continue
