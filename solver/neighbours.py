@@ -303,13 +303,17 @@ def _cluster_roots(x, L, diam, poly, f):
         ds[0] = diam[0]
     cut0 = f * ds[0]
     cut02 = cut0 * cut0
-    hb = 0.5 * L
     parent = np.arange(n)
     rlo = np.empty(4, dtype=np.int64)
     rhi = np.empty(4, dtype=np.int64)
+    # the periodic image of each range: for a pair within the cutoff, that of _min_image (the same
+    # operation, d + L, d - L or d; any other image is farther than L - 2 w >= w >= the cutoff)
+    rsx = np.empty(4)
+    rsy = np.empty(4)
     for cy in range(nc):
         row = cy * nc
         ny = cy + 1 if cy + 1 < nc else 0
+        sy = 0.0 if cy + 1 < nc else L
         r0 = ny * nc
         for cx in range(nc):
             c = row + cx
@@ -320,21 +324,29 @@ def _cluster_roots(x, L, diam, poly, f):
                 own_end = start[c + 1]
                 rlo[nr] = start[row]
                 rhi[nr] = start[row + 1]
+                rsx[nr] = L
+                rsy[nr] = 0.0
                 nr += 1
             lo = cx - 1
             hi = cx + 1
             if lo < 0:
                 rlo[nr] = start[r0 + nc - 1]
                 rhi[nr] = start[r0 + nc]
+                rsx[nr] = -L
+                rsy[nr] = sy
                 nr += 1
                 lo = 0
             if hi >= nc:
                 rlo[nr] = start[r0]
                 rhi[nr] = start[r0 + 1]
+                rsx[nr] = L
+                rsy[nr] = sy
                 nr += 1
                 hi = nc - 1
             rlo[nr] = start[r0 + lo]
             rhi[nr] = start[r0 + hi + 1]
+            rsx[nr] = 0.0
+            rsy[nr] = sy
             nr += 1
             for a in range(start[c], start[c + 1]):
                 xa = xs[a]
@@ -343,12 +355,16 @@ def _cluster_roots(x, L, diam, poly, f):
                     if q < 0:
                         b0 = a + 1
                         b1 = own_end
+                        sx = 0.0
+                        sy_ = 0.0
                     else:
                         b0 = rlo[q]
                         b1 = rhi[q]
+                        sx = rsx[q]
+                        sy_ = rsy[q]
                     for b in range(b0, b1):
-                        ex = _min_image(xs[b] - xa, L, hb)
-                        ey = _min_image(ys[b] - ya, L, hb)
+                        ex = (xs[b] - xa) + sx
+                        ey = (ys[b] - ya) + sy_
                         r2 = ex * ex + ey * ey
                         if poly:
                             cut = f * (0.5 * (ds[a] + ds[b]))
@@ -435,9 +451,9 @@ def _pair_counts_rows(x, L, edges, k):
     n = x.shape[0]
     nb = edges.shape[0] - 1
     e2 = edges * edges
+    hi2 = e2[nb]
     e0 = edges[0]
     inv_dr = nb / (edges[nb] - edges[0])
-    hb = 0.5 * L
     counts = np.zeros(nb, dtype=np.int64)
     nc, start, order = cell_list(x, L, edges[nb] / k)
     xs = np.empty(n)
@@ -456,6 +472,11 @@ def _pair_counts_rows(x, L, edges, k):
     # first range starts after the particle itself and is handled apart)
     rlo = np.empty(2 * k + 2, dtype=np.int64)
     rhi = np.empty(2 * k + 2, dtype=np.int64)
+    # the periodic image of each range, (sx, sy) in {-L, 0, L}: for a pair within edges[-1] it is the
+    # image of scipy's wrap (|d| > L/2: d -+ L), the same floating-point operation (d + L, d - L or
+    # d); every other image is farther than L - (k + 1) w >= k w >= edges[-1] (w the cell side)
+    rsx = np.empty(2 * k + 2)
+    rsy = np.empty(2 * k + 2)
     for cy in range(nc):
         row = cy * nc
         for cx in range(nc):
@@ -468,27 +489,37 @@ def _pair_counts_rows(x, L, edges, k):
                 own_end = start[row + nc]
                 rlo[nr] = start[row]
                 rhi[nr] = start[row + cx + k - nc + 1]
+                rsx[nr] = L
+                rsy[nr] = 0.0
                 nr += 1
             # rows cy + 1 .. cy + k: cells cx - k .. cx + k
             for dy in range(1, k + 1):
                 ny = cy + dy
+                sy = 0.0
                 if ny >= nc:
                     ny -= nc
+                    sy = L
                 r0 = ny * nc
                 lo = cx - k
                 hi = cx + k
                 if lo < 0:
                     rlo[nr] = start[r0 + lo + nc]
                     rhi[nr] = start[r0 + nc]
+                    rsx[nr] = -L
+                    rsy[nr] = sy
                     nr += 1
                     lo = 0
                 if hi >= nc:
                     rlo[nr] = start[r0]
                     rhi[nr] = start[r0 + hi - nc + 1]
+                    rsx[nr] = L
+                    rsy[nr] = sy
                     nr += 1
                     hi = nc - 1
                 rlo[nr] = start[r0 + lo]
                 rhi[nr] = start[r0 + hi + 1]
+                rsx[nr] = 0.0
+                rsy[nr] = sy
                 nr += 1
             for a in range(start[c], start[c + 1]):
                 xa = xs[a]
@@ -498,17 +529,19 @@ def _pair_counts_rows(x, L, edges, k):
                     if q < 0:
                         b0 = a + 1
                         b1 = own_end
+                        sx = sy = 0.0
                     else:
                         b0 = rlo[q]
                         b1 = rhi[q]
+                        sx = rsx[q]
+                        sy = rsy[q]
                     # squared distances first (a branch-free loop), then the bins
                     for b in range(b0, b1):
-                        dx = xs[b] - xa
-                        dy = ys[b] - ya
-                        dx = dx + L if dx < -hb else (dx - L if dx > hb else dx)
-                        dy = dy + L if dy < -hb else (dy - L if dy > hb else dy)
-                        buf[m] = dx * dx + dy * dy
-                        m += 1
+                        dx = (xs[b] - xa) + sx
+                        dy = (ys[b] - ya) + sy
+                        r2 = dx * dx + dy * dy
+                        buf[m] = r2
+                        m += 1 if r2 <= hi2 else 0
                 # every distance gets a slot, without a data-dependent branch (half of them are
                 # beyond edges[-1]): slot s holds ext[s] < r^2 <= ext[s + 1]
                 for j in range(m):
@@ -674,6 +707,128 @@ def box_sums(x, v, m, b, nb):
 @njit(**JIT)
 def bond_order_sweep(x, L, rcut):
     """:func:`bond_order` of :func:`sorted_pairs` ``(x, L, rcut)`` in one pass, without the pair list.
+
+    The cells of :func:`sorted_pairs`; each disk meets the later disks of its own cell and the next
+    cell of its row, then the three cells of the next row, as contiguous ranges of the cell-sorted
+    arrays in the order of the half stencil (own cell, (1, 0), (-1, 1), (0, 1), (1, 1); a wrapped
+    cell in its place). A sum ``psi6(j)`` only receives the bonds of disk j, and these come in the
+    order of the pair list (the disks of a cell one after the other, each with its later partners in
+    stencil order; a disk of another cell once per disk of this one): every sum sees the same terms
+    in the same order as in :func:`bond_order`, the same bits. Each range carries its periodic image
+    ``(sx, sy)`` in ``{-L, 0, L}``: for a pair within ``rcut`` it is the image of :func:`_min_image`
+    (the same operation, ``d + L``, ``d - L`` or ``d``; any other image is farther than
+    ``L - 2 w >= w >= rcut``). Boxes of fewer than 3 cells a side: :func:`_bond_order_stencil_sweep`.
+    Returns ``(re, im, nnb)`` as :func:`bond_order`."""
+    n = x.shape[0]
+    side = max(rcut, math.sqrt(CELL_OCCUPANCY * L * L / max(n, 1)))
+    if int(L / side) < 3:
+        return _bond_order_stencil_sweep(x, L, rcut)
+    nc, start, order = cell_list(x, L, side)
+    xs = np.empty(n)
+    ys = np.empty(n)
+    for a in range(n):
+        xs[a] = x[order[a], 0]
+        ys[a] = x[order[a], 1]
+    r2 = rcut * rcut
+    sre = np.zeros(n)
+    sim = np.zeros(n)
+    snb = np.zeros(n, dtype=np.int64)
+    rlo = np.empty(3, dtype=np.int64)
+    rhi = np.empty(3, dtype=np.int64)
+    rsx = np.empty(3)
+    for cy in range(nc):
+        row = cy * nc
+        ny = cy + 1
+        sy = 0.0
+        if ny >= nc:
+            ny = 0
+            sy = L
+        r0 = ny * nc
+        for cx in range(nc):
+            c = row + cx
+            if start[c] == start[c + 1]:
+                continue
+            nr = 0
+            if cx + 1 < nc:
+                own_end = start[c + 2]
+            else:  # the next cell of the row is cell 0
+                own_end = start[c + 1]
+                rlo[nr] = start[row]
+                rhi[nr] = start[row + 1]
+                rsx[nr] = L
+                nr += 1
+            own_ranges = nr  # ranges of the own row (image (sx, 0)); the next row's come after
+            if cx == 0:  # cells nc - 1, then 0, 1
+                rlo[nr] = start[r0 + nc - 1]
+                rhi[nr] = start[r0 + nc]
+                rsx[nr] = -L
+                nr += 1
+                rlo[nr] = start[r0]
+                rhi[nr] = start[r0 + 2]
+                rsx[nr] = 0.0
+                nr += 1
+            elif cx == nc - 1:  # cells nc - 2, nc - 1, then 0
+                rlo[nr] = start[r0 + nc - 2]
+                rhi[nr] = start[r0 + nc]
+                rsx[nr] = 0.0
+                nr += 1
+                rlo[nr] = start[r0]
+                rhi[nr] = start[r0 + 1]
+                rsx[nr] = L
+                nr += 1
+            else:
+                rlo[nr] = start[r0 + cx - 1]
+                rhi[nr] = start[r0 + cx + 2]
+                rsx[nr] = 0.0
+                nr += 1
+            for a in range(start[c], start[c + 1]):
+                xa = xs[a]
+                ya = ys[a]
+                for q in range(-1, nr):
+                    if q < 0:
+                        b0 = a + 1
+                        b1 = own_end
+                        ex = 0.0
+                        ey = 0.0
+                    else:
+                        b0 = rlo[q]
+                        b1 = rhi[q]
+                        ex = rsx[q]
+                        ey = 0.0 if q < own_ranges else sy
+                    for b in range(b0, b1):
+                        dx = (xs[b] - xa) + ex
+                        dy = (ys[b] - ya) + ey
+                        q2 = dx * dx + dy * dy
+                        if q2 <= r2 and q2 != 0.0:
+                            # exp(6 i theta) = ((dx + i dy)/r)^6, the arithmetic of bond_order
+                            p = dx * dx - dy * dy
+                            w = 2.0 * dx * dy
+                            u = p * p - w * w
+                            e = 2.0 * p * w
+                            r6 = q2 * q2 * q2
+                            c6 = (u * p - e * w) / r6
+                            s6 = (u * w + e * p) / r6
+                            sre[a] += c6
+                            sim[a] += s6
+                            sre[b] += c6
+                            sim[b] += s6
+                            snb[a] += 1
+                            snb[b] += 1
+    re = np.zeros(n)
+    im = np.zeros(n)
+    nnb = np.zeros(n, dtype=np.int64)
+    for a in range(n):
+        p = order[a]
+        nnb[p] = snb[a]
+        if snb[a] > 0:
+            re[p] = sre[a] / snb[a]
+            im[p] = sim[a] / snb[a]
+    return re, im, nnb
+
+
+@njit(**JIT)
+def _bond_order_stencil_sweep(x, L, rcut):
+    """:func:`bond_order_sweep` by the half stencil of :func:`_fill_pairs` (any box).
 
     The sweep of :func:`_fill_pairs` (the same cells, the same order of cells, stencil cells and
     particles) adds each bond to the sums of its two disks where the pair list would have listed
