@@ -957,3 +957,31 @@ def make_probes(
         probes = [_PROBE_CLASSES[n](scene, resolved[n]) for n in names]
     share_sample_data(probes)  # positions and velocities read once per sample (solver/probe_base.py)
     return probes
+
+
+#: The scene of :func:`warm_up`: large enough (L = 17.7 d) for every probe's main kernel path (the rdf's
+#: row ranges need L >= 12.5 d at r_max = 5 d), small enough to cost nothing but the kernels' loading.
+WARM_UP_PARTICLES = 100
+
+
+def warm_up() -> float:
+    """Load the numba kernels of every 2D probe (from the on-disk cache, compiling them if it is empty)
+    by sampling all of :data:`PROBE_NAMES` on a small scene, twice, so that a run's first sample does
+    not pay it. The runner calls it in each helper process before the first run arrives
+    (``study.runner._warm_up``). Returns the seconds it took. The probes and the simulation made here
+    are thrown away; nothing a later run computes depends on them."""
+    import time
+
+    from solver import Scene, Simulation
+
+    t0 = time.perf_counter()
+    scene = Scene(WARM_UP_PARTICLES, packing_fraction=0.25, restitution=0.8, tc=1e-5, seed=0)
+    probes = make_probes(PROBE_NAMES, scene, {"snapshot": {"taus": [0.0]}, "order": {"taus": [0.0]}})
+    sim = Simulation(scene, bookkeeping=frozenset().union(*(p.bookkeeping for p in probes)))
+    sim.equilibrate(1)
+    for k, tau in enumerate((0.0, 0.01)):
+        if k:
+            sim.advance_to(float(scene.t_of(tau)))
+        for p in probes:
+            p.sample(sim, k, tau)
+    return time.perf_counter() - t0

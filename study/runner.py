@@ -643,6 +643,7 @@ def _warm_up() -> None:
         sim = Simulation(scene, bookkeeping={"counts"})
         sim.equilibrate(1)
         sim.advance_to(float(scene.t_of(0.01)))
+        solver.probes.warm_up()  # the 2D probes' kernels too: no run pays their first call
     except Exception:  # noqa: BLE001 - a warm-up failure shows up in the first run instead
         pass
 

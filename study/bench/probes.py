@@ -282,14 +282,22 @@ def _first_call_rows(log: Log) -> dict:
     return out
 
 
-def _demo_run(r: float, log: Log) -> dict:
+def _demo_run(r: float, log: Log, warm_up: bool = True) -> dict:
     """One run of jobs/demo.toml (seed 0, restitution r) as the runner makes it (equilibration,
     sample 0, then advance and sample on the tau grid), with the CPU time of the event loop and of
-    every probe kept apart. In-process: the probes' kernels are loaded already (see
-    :func:`_first_call_rows` for that once-per-process cost)."""
+    every probe kept apart. ``warm_up``: first (untimed) the runner's warm-up of a helper process
+    (``study.runner._warm_up``: the engine's kernels and, where the tree has it, the probes'
+    :func:`solver.probes.warm_up`), as a campaign's runs find them; without it the run pays the
+    loading of the kernels it calls first (see :func:`_first_call_rows` for that once-per-process
+    cost)."""
     from solver import Scene, Simulation
     from solver.probes import make_probes
     from study.spec import Sampling
+
+    if warm_up:
+        from study.runner import _warm_up
+
+        _warm_up()
 
     d = DEMO
     scene = Scene(
@@ -324,6 +332,7 @@ def _demo_run(r: float, log: Log) -> dict:
     log(f"probes: demo run r={r}: {total:.2f} s CPU, probes {probe_total:.3f} s ({probe_total / total:.1%})")
     return {
         "restitution": r,
+        "warm_up": warm_up,
         "samples": len(tau),
         "run_cpu_s": total,
         "loop_cpu_s": loop,
@@ -378,18 +387,22 @@ def bench_probes(cfg: dict, log: Log) -> dict:
 
 _AB_CODE = (
     "import json, sys; from study.bench.probes import _demo_run; "
-    "print(json.dumps(_demo_run(float(sys.argv[1]), lambda m: None)))"
+    "print(json.dumps(_demo_run(float(sys.argv[1]), lambda m: None, sys.argv[2] == '1')))"
 )
 
 
-def demo_ab(trees: list[str], rounds: int = 3, restitutions=(0.9, 0.6), log: Log = print) -> dict:
+def demo_ab(
+    trees: list[str], rounds: int = 3, restitutions=(0.9, 0.6), log: Log = print, warm_up: bool = True
+) -> dict:
     """Interleaved A/B of the probe cost of a jobs/demo.toml run (:func:`_demo_run`) between source
     trees: each tree is a directory holding a ``solver/`` package (e.g. ``git archive REV solver |
     tar -x -C DIR``), imported ahead of this checkout's (``PYTHONPATH=DIR:<repo>``), so the probes
     and the engine are the tree's and the timing code is this one. Each round runs every tree once
     per restitution in a fresh process, the order alternating between rounds, so a change of the
     machine's load hits all trees alike. Returns ``{tree: {r: [run records]}}`` and logs the
-    medians (the first run of a tree may pay numba compilation: give it a round to warm)."""
+    medians (the first run of a tree may pay numba compilation: give it a round to warm).
+    ``warm_up``: each run after the runner's warm-up of this checkout (:func:`_demo_run`), which
+    loads the probes' kernels only for a tree that has :func:`solver.probes.warm_up`."""
     repo = Path(__file__).resolve().parents[2]
     out: dict = {t: {r: [] for r in restitutions} for t in trees}
     for rnd in range(rounds):
@@ -398,7 +411,7 @@ def demo_ab(trees: list[str], rounds: int = 3, restitutions=(0.9, 0.6), log: Log
             for tree in order:
                 env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(Path(tree).resolve()), str(repo)])}
                 proc = subprocess.run(
-                    [sys.executable, "-c", _AB_CODE, str(r)],
+                    [sys.executable, "-c", _AB_CODE, str(r), "1" if warm_up else "0"],
                     cwd=tree,
                     env=env,
                     capture_output=True,
@@ -436,10 +449,11 @@ if __name__ == "__main__":  # python -m study.bench.probes --ab DIR_A DIR_B [--r
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--r", type=float, nargs="+", default=[0.9, 0.6], help="restitutions (default 0.9 0.6)")
     ap.add_argument("--json", help="write the run records to this file")
+    ap.add_argument("--cold", action="store_true", help="no warm-up: each run loads its kernels itself")
     a = ap.parse_args()
     bad = [t for t in a.ab if not (Path(t) / "solver").is_dir()]
     if bad:
         ap.error(f"--ab: {', '.join(bad)}: no solver/ package in the directory")
-    res = demo_ab(a.ab, a.rounds, tuple(a.r))
+    res = demo_ab(a.ab, a.rounds, tuple(a.r), warm_up=not a.cold)
     if a.json:
         Path(a.json).write_text(json.dumps({t: {str(r): v for r, v in d.items()} for t, d in res.items()}))
