@@ -27,17 +27,23 @@ def _state_key(sim) -> tuple:
 
 class SampleData:
     """The arrays of one sample that several probes read, each read from the simulation once:
-    :func:`sim_positions`, :func:`sim_velocities` and the positions folded into [0, L) by
-    :func:`solver.neighbours.wrapped`. The probes only read them (never write into them), so a probe
-    sees the bits it would read itself."""
+    :func:`sim_positions`, :func:`sim_velocities`, the positions folded into [0, L) by
+    :func:`solver.neighbours.wrapped` and ``sim.energy()``. The probes only read them (never write
+    into them), so a probe sees the bits it would read itself."""
 
-    __slots__ = ("sim", "key", "_pos", "_vel", "_wrapped")
+    __slots__ = ("sim", "key", "_pos", "_vel", "_wrapped", "_energy")
 
     def __init__(self, sim):
         self.sim = sim
         self.key = _state_key(sim)
-        self._pos = self._vel = None
+        self._pos = self._vel = self._energy = None
         self._wrapped: dict[float, np.ndarray] = {}
+
+    def energy(self):
+        """``sim.energy()`` (E = K / K(0), Luding 2002, Eq. (3)), as the simulation returns it."""
+        if self._energy is None:
+            self._energy = self.sim.energy()
+        return self._energy
 
     def positions(self) -> np.ndarray:
         if self._pos is None:

@@ -135,13 +135,16 @@ class EnergyProbe(Probe):
             ),
         }
 
+    shares_sample_data = True
+
     def sample(self, sim, k, tau):
         now = (int(sim.collisions), int(sim.elastic_collisions))
         frac = math.nan
         if self._prev is not None and now[0] > self._prev[0]:
             frac = (now[1] - self._prev[1]) / (now[0] - self._prev[0])
         self._prev = now
-        return {"energy": np.float64(sim.energy()), "tc_elastic_fraction": np.float64(frac)}
+        energy = self.sample_data(sim).energy()
+        return {"energy": np.float64(energy), "tc_elastic_fraction": np.float64(frac)}
 
     def get_state(self):
         if self._prev is None:

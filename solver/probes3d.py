@@ -293,11 +293,11 @@ class FlowProbe3(FlowProbe):
             )
         return out
 
-    def fields(self, sim):
+    def fields(self, sim, data=None):
         """Per-box count, mass, momentum (3) and kinetic energy, (nb, nb, nb) each, indexed [z, y, x]."""
         from solver.neighbours3d import box_sums3
 
-        data = self.sample_data(sim)
+        data = self.sample_data(sim) if data is None else data
         x = data.wrapped_positions(self._L)
         v = data.velocities()
         # one pass over the particles (the bits of six numpy.bincount calls; |v|^2 from numpy's einsum)
@@ -305,9 +305,10 @@ class FlowProbe3(FlowProbe):
         return box_sums3(x, v, v2, self._m, float(self._b), int(self._nb))
 
     def sample(self, sim, k, tau):
-        cnt, mass, jx, jy, jz, ke = self.fields(sim)
+        data = self.sample_data(sim)
+        cnt, mass, jx, jy, jz, ke = self.fields(sim, data)
         K = float(ke.sum())
-        E = float(sim.energy())
+        E = float(data.energy())
         K0 = float(getattr(sim, "K0", 0.0)) or (K / E if E > 0 else math.nan)
         occ = cnt > 0
         with np.errstate(invalid="ignore", divide="ignore"):

@@ -465,11 +465,11 @@ class FlowProbe(Probe):
 
     shares_sample_data = True
 
-    def fields(self, sim):
+    def fields(self, sim, data=None):
         """Per-box count, mass, momentum (2) and kinetic energy, (nb, nb) each, indexed [box_y, box_x]."""
         from solver.neighbours import box_sums
 
-        data = self.sample_data(sim)
+        data = self.sample_data(sim) if data is None else data
         x = data.wrapped_positions(self._L)  # _wrapped_positions of sim_positions
         v = data.velocities()
         # one pass over the particles (the bits of five numpy.bincount calls)
@@ -480,9 +480,10 @@ class FlowProbe(Probe):
         return s[: self._smax] / self._modes
 
     def sample(self, sim, k, tau):
-        cnt, mass, jx, jy, ke = self.fields(sim)
+        data = self.sample_data(sim)
+        cnt, mass, jx, jy, ke = self.fields(sim, data)
         K = float(ke.sum())
-        E = float(sim.energy())
+        E = float(data.energy())
         K0 = float(getattr(sim, "K0", 0.0)) or (K / E if E > 0 else math.nan)
         occ = cnt > 0
         with np.errstate(invalid="ignore", divide="ignore"):

@@ -227,7 +227,7 @@ def test_probes_of_one_list_give_what_each_probe_alone_gives(dimension):
     together = make_probes(names, scene, opts)
     alone = [make_probes([n], scene, opts)[0] for n in names]
     leader = next(p for p in together if p.shares_sample_data)
-    assert leader.name == "clusters"
+    assert leader.name == "energy"  # the first probe of the list that shares
     assert all(p._sample_cache is leader._sample_cache for p in together if p.shares_sample_data)
     for k, tau in enumerate((0.0, 0.25, 0.5, 1.0)):
         if k:
