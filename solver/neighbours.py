@@ -7,10 +7,12 @@ half stencil (own cell, then the cells at offsets (1, 0), (-1, 1), (0, 1), (1, 1
 3 cells per side (the stencil would visit a cell pair twice) every pair of cells is visited once
 directly. The pair search for psi6 (:func:`sorted_pairs`, summed in the same sweep by
 :func:`bond_order_sweep`) works in the cell order and uses cells of about one particle (never smaller
-than the cutoff). The rdf (:func:`pair_counts`) and the clusters of one cutoff
-(:func:`_cluster_roots`, union-find inside the sweep) visit the same cell pairs as contiguous row
-ranges of the cell-sorted arrays instead (their results are integers: the visiting order does not
-matter; psi6 sums are floating-point and keep the order of the pair list). The engine's own cell lists
+than the cutoff). The rdf (:func:`pair_counts`), the clusters of one cutoff (:func:`_cluster_roots`,
+union-find inside the sweep) and psi6 (:func:`bond_order_sweep`) visit the same cell pairs as
+contiguous row ranges of the cell-sorted arrays, each range with its periodic image (no wrap per
+distance; for every pair within the cutoff the same floating-point operation as the wrap); the
+rdf's and the clusters' results are integers (the visiting order does not matter), psi6 sums are
+floating-point and the ranges meet them in the order of the pair list. The engine's own cell lists
 (:mod:`solver.engine`) are not reused: they are linked lists in the engine's internal row order
 with cells of one to three diameters, too small for ``rdf`` (5 d) and slower to walk than the
 sorted arrays here; a counting sort costs a few per cent of a probe.

@@ -2,18 +2,27 @@
 
 The same design as the 2D kernels: every kernel takes positions wrapped into ``[0, L)^3`` (``(N, 3)``
 float64, m) and builds its own cell list with a counting sort (:func:`cell_list3`, O(N)): ``nc^3``
-cubic cells of side ``L / nc >= cutoff``, the particles of a cell contiguous and in increasing index
-order. Pairs are visited once each with the half stencil of 14 cells (the own cell and 13 of its 26
-neighbours, :data:`_S3`); with fewer than 3 cells per side (where the stencil would visit a cell pair
-twice) every pair of cells is visited once directly. The decisions use the same floating-point
-expressions as the 2D kernels, with the third coordinate added:
+cubic cells of side ``L / nc``, the particles of a cell contiguous and in increasing index order.
+The sweeps of the probes (:func:`pair_counts3`, :func:`cluster_sizes3`, :func:`q6_sweep`) visit the
+forward half of each particle's neighbourhood as contiguous row ranges of the cell-sorted arrays
+(:func:`_forward_rows`, :func:`_row_ranges`), each range with its periodic image (no wrap per
+distance): the rdf on cells of ``r_max / RDF_SPLIT3`` with rows trimmed to the sphere of r_max and
+branch-free binning, the clusters with a union-find per cutoff inside the sweep, q6 in the order of
+the half stencil of 14 cells (:data:`_S3`, the order of the pair list :func:`sorted_pairs3`, so its
+floating-point sums keep their bits). No pair list is written, except the (few) bonds of q6.
+With fewer than ``2 k + 1`` cells per side the kernels fall back to the half stencil (with fewer than
+3, where it would visit a cell pair twice, every pair of cells once) or the pair list. The
+decisions use the same floating-point expressions as the 2D kernels, with the third coordinate added:
 
 * clusters: minimum image ``dx -= L * rint(dx / L)``, ``dx^2 + dy^2 + dz^2 < cut^2`` (strict);
 * pair counts: scipy's periodic distance (``dx`` wrapped by +-L when ``|dx| > L/2``) and
   ``edge[b-1]^2 < r^2 <= edge[b]^2`` (``cKDTree.count_neighbors(cumulative=False)``), so the counts
   are the same integers as ``cKDTree(boxsize=L)`` in 3D (tests/unit/test_probes3d.py).
 
-Bond order in 3D is Steinhardt's q6 (:func:`q6_vectors`, :func:`q6_bonds`) in place of the 2D psi6.
+The image of a range gives the same floating-point operation as these for every pair within the
+cutoff (:func:`_row_ranges`); tests/unit/test_probe_cost3d.py checks every fast path against the
+formulation it replaced. Bond order in 3D is Steinhardt's q6 (:func:`q6_vectors`, :func:`q6_bonds`)
+in place of the 2D psi6.
 """
 
 from __future__ import annotations
