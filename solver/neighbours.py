@@ -73,6 +73,26 @@ def gather_rows(P, ids, c0, L):
 
 
 @njit(**JIT)
+def gather_rows3(P, ids, c0, c2, L):
+    """:func:`gather_rows` for spheres: ``out[ids[i]] = (P[i, c0], P[i, c0 + 1], P[i, c2])`` ((N, 3)
+    float64, particle order), folded ``% L`` when ``L > 0``: the bits of the 3D
+    ``Simulation.positions`` (``P[:, [X, Y, Z]] % L`` scattered by ``ids``, ``c0 = X, c2 = Z``) and
+    ``Simulation.velocities`` (``c0 = VX, c2 = VZ``, ``L = 0``). The folding is :func:`gather_rows`'
+    (a coordinate in ``(0, L)`` is its own remainder, the others take Python's ``%``, as
+    ``np.mod``)."""
+    n = P.shape[0]
+    out = np.empty((n, 3))
+    for i in range(n):
+        j = ids[i]
+        for c in range(3):
+            p = P[i, c0 + c] if c < 2 else P[i, c2]
+            if L > 0.0 and not (0.0 < p < L):
+                p = p % L
+            out[j, c] = p
+    return out
+
+
+@njit(**JIT)
 def cell_list(x, L, side):
     """Counting sort of wrapped positions into ``nc x nc`` cells of side ``L / nc >= side``.
 

@@ -505,14 +505,18 @@ class Simulation:
 
         Every particle is at time t here: each event-loop call ends by synchronising all clocks."""
         if self.dimension == 3:
-            return self._external(self.P[:, self._POS3] % self.L)
+            from solver.neighbours import gather_rows3
+
+            return gather_rows3(self.P, self.ids, E.X, E.Z, float(self.L))  # = P[:, [X, Y, Z]] % L
         return gather_rows(self.P, self.ids, E.X, float(self.L))  # = P[:, X:Y+1] % L in particle order
 
     @property
     def velocities(self) -> np.ndarray:
         """(N, D) velocities (m/s)."""
         if self.dimension == 3:
-            return self._external(self.P[:, self._VEL3])
+            from solver.neighbours import gather_rows3
+
+            return gather_rows3(self.P, self.ids, E.VX, E.VZ, 0.0)  # = P[:, [VX, VY, VZ]]
         return gather_rows(self.P, self.ids, E.VX, 0.0)
 
     @property

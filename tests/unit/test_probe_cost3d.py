@@ -70,6 +70,34 @@ def _configs(cooled3):
 
 
 # ---- rdf ------------------------------------------------------------------------------------------------
+def test_gather_rows3_are_the_bits_of_the_numpy_positions_and_velocities(cooled3):
+    from solver import engine as E
+    from solver import neighbours as nb
+
+    scene, sim = cooled3
+    ref = np.empty((scene.n_particles, 3))
+    ref[sim.ids] = sim.P[:, [E.X, E.Y, E.Z]] % sim.L  # the former Simulation.positions in 3D
+    assert np.array_equal(bits(sim.positions), bits(ref))
+    ref[sim.ids] = sim.P[:, [E.VX, E.VY, E.VZ]]
+    assert np.array_equal(bits(sim.velocities), bits(ref))
+    assert not np.array_equal(sim.ids, np.arange(scene.n_particles))
+    # edge values of the folding: 0, -0, L, -L, outside, subnormal, just below L
+    L = 1.7
+    rng = np.random.default_rng(0)
+    P = np.zeros((40, 10))
+    P[:, [0, 1, 8]] = rng.uniform(-3 * L, 3 * L, (40, 3))
+    edge = [0.0, -0.0, L, -L, 2 * L, -1e-300, np.nextafter(L, 0), 5e-324]
+    P[:8, 0] = edge
+    P[8:16, 1] = edge
+    P[16:24, 8] = edge
+    ids = rng.permutation(40)
+    ref = np.empty((40, 3))
+    ref[ids] = P[:, [0, 1, 8]] % L
+    assert np.array_equal(bits(nb.gather_rows3(P, ids, 0, 8, L)), bits(ref))
+    ref[ids] = P[:, [2, 3, 9]]
+    assert np.array_equal(bits(nb.gather_rows3(P, ids, 2, 9, 0.0)), bits(ref))  # L = 0: no folding
+
+
 def test_pair_counts3_of_the_row_ranges_are_the_half_stencil_counts(cooled3):
     for name, x, L, d in _configs(cooled3):
         for r_max in (2.0 * d, 3.3 * d, 0.45 * L):
