@@ -401,6 +401,13 @@ def _cluster_roots(x, L, diam, poly, f):
                                     parent[rj] = ri
                                 else:
                                     parent[ri] = rj
+    return _root_sizes(parent)
+
+
+@njit(**JIT)
+def _root_sizes(parent):
+    """The size of every tree of a union-find forest ((n_trees,) int64, in the order of the roots)."""
+    n = parent.shape[0]
     size = np.zeros(n, dtype=np.int64)
     for i in range(n):
         size[_find(parent, i)] += 1
@@ -467,9 +474,48 @@ def pair_counts(x, L, edges):
     return _pair_counts_stencil(x, L, edges)
 
 
+def pair_counts_and_cluster_sizes(x, L, edges, diam, S):
+    """:func:`pair_counts` ``(x, L, edges)`` and :func:`cluster_sizes` ``(x, L, diam, [S])[0]`` from one
+    sweep (the rdf's, :func:`_rdf_sweep`), or None where that sweep cannot give both: a cluster
+    cutoff ``(1 + S) max(d)`` beyond ``edges[-1]``, or a box of fewer than ``2 RDF_SPLIT + 1`` rdf
+    cells a side (the caller then calls the two functions). The counts are those of
+    :func:`pair_counts` and the clusters those of :func:`cluster_sizes` (the same bonds; the sizes
+    in another order, which :func:`cluster_sizes` does not promise either)."""
+    x = np.ascontiguousarray(x, dtype=np.float64)
+    edges = np.ascontiguousarray(edges, dtype=np.float64)
+    diam = np.ascontiguousarray(diam, dtype=np.float64)
+    if not rdf_sweep_takes_clusters(x.shape[0], L, float(edges[-1]), float(diam.max()), S):
+        return None
+    poly = bool(np.ptp(diam) > 0.0)
+    return _rdf_sweep(x, float(L), edges, RDF_SPLIT, diam if poly else diam[:1], poly, 1.0 + float(S))
+
+
+def rdf_sweep_takes_clusters(n, L, r_max, d_max, S) -> bool:
+    """Whether :func:`pair_counts_and_cluster_sizes` can give both results for ``n`` particles of
+    largest diameter ``d_max`` in a box of side ``L``, rdf edges up to ``r_max`` (m) and cutoff ``S``:
+    the cluster cutoff within ``r_max`` and the rdf's row ranges (``2 RDF_SPLIT + 1`` cells a side)."""
+    k = RDF_SPLIT
+    return n > 0 and (1.0 + float(S)) * float(d_max) <= float(r_max) and int(L / (r_max / k)) >= 2 * k + 1
+
+
 @njit(**JIT)
 def _pair_counts_rows(x, L, edges, k):
     """:func:`pair_counts` on cells of side ``>= edges[-1] / k`` with row ranges (needs ``nc >= 2k + 1``)."""
+    return _rdf_sweep(x, L, edges, k, np.empty(1), False, 0.0)[0]
+
+
+@njit(**JIT)
+def _rdf_sweep(x, L, edges, k, diam, poly, f):
+    """The sweep of :func:`_pair_counts_rows`; with ``f > 0`` it also joins the clusters of cutoff
+    factor ``f = 1 + S`` (union-find), for :func:`pair_counts_and_cluster_sizes`.
+
+    Returns ``(counts, sizes)``: the pair counts, and the cluster sizes ((n_clusters,) int64, in the
+    order of each cluster's first particle in cell order; empty without ``f > 0``). The bond test is
+    :func:`_cluster_roots`' (``r^2 < cut^2``, ``cut = f (d_a + d_b)/2`` when ``poly``, else ``f d``,
+    ``diam`` (N,) in particle order or ``diam[:1]``) on the squared distances the rdf computes
+    (``dx = (x_b - x_a) + s_x`` with the range's image, as there); needs ``f max(d) <= edges[-1]``,
+    so that every bond is among the distances the rdf keeps, and every pair is visited once: the
+    bonds, hence the clusters, are those of :func:`_cluster_roots`."""
     n = x.shape[0]
     nb = edges.shape[0] - 1
     e2 = edges * edges
@@ -484,6 +530,21 @@ def _pair_counts_rows(x, L, edges, k):
         xs[a] = x[order[a], 0]
         ys[a] = x[order[a], 1]
     buf = np.empty(n)
+    fuse = f > 0.0
+    bbuf = np.empty(n if fuse else 1, dtype=np.int64)
+    dbuf = np.empty(n if fuse else 1)
+    parent = np.arange(n if fuse else 0)
+    ds = np.empty(n if fuse and poly else 1)
+    if fuse and poly:
+        dmax = 0.0
+        for a in range(n):
+            ds[a] = diam[order[a]]
+            dmax = max(dmax, ds[a])
+        cut0 = f * dmax  # the largest cutoff: a superset of the bonds, each tested with its own
+    else:
+        ds[0] = diam[0]
+        cut0 = f * ds[0]
+    cut02 = cut0 * cut0
     # slots: 0 for r <= edges[0], 1 + b for bin b, nb + 1 for r > edges[-1]
     ext = np.empty(nb + 3)
     ext[0] = -np.inf
@@ -547,6 +608,7 @@ def _pair_counts_rows(x, L, edges, k):
                 xa = xs[a]
                 ya = ys[a]
                 m = 0
+                mb = 0
                 for q in range(-1, nr):
                     if q < 0:
                         b0 = a + 1
@@ -558,12 +620,23 @@ def _pair_counts_rows(x, L, edges, k):
                         sx = rsx[q]
                         sy = rsy[q]
                     # squared distances first (a branch-free loop), then the bins
-                    for b in range(b0, b1):
-                        dx = (xs[b] - xa) + sx
-                        dy = (ys[b] - ya) + sy
-                        r2 = dx * dx + dy * dy
-                        buf[m] = r2
-                        m += 1 if r2 <= hi2 else 0
+                    if fuse:  # and the partners within the cluster cutoff (all of them if poly)
+                        for b in range(b0, b1):
+                            dx = (xs[b] - xa) + sx
+                            dy = (ys[b] - ya) + sy
+                            r2 = dx * dx + dy * dy
+                            buf[m] = r2
+                            m += 1 if r2 <= hi2 else 0
+                            bbuf[mb] = b
+                            dbuf[mb] = r2
+                            mb += 1 if r2 < cut02 else 0
+                    else:
+                        for b in range(b0, b1):
+                            dx = (xs[b] - xa) + sx
+                            dy = (ys[b] - ya) + sy
+                            r2 = dx * dx + dy * dy
+                            buf[m] = r2
+                            m += 1 if r2 <= hi2 else 0
                 # every distance gets a slot, without a data-dependent branch (half of them are
                 # beyond edges[-1]): slot s holds ext[s] < r^2 <= ext[s + 1]
                 for j in range(m):
@@ -575,9 +648,27 @@ def _pair_counts_rows(x, L, edges, k):
                     while ext[s + 1] < r2:
                         s += 1
                     slots[s] += 1
+                if fuse:
+                    for j in range(mb):
+                        b = bbuf[j]
+                        if poly:
+                            cut = f * (0.5 * (ds[a] + ds[b]))
+                            bond = dbuf[j] < cut * cut
+                        else:
+                            bond = True
+                        if bond:
+                            ri = _find(parent, a)
+                            rj = _find(parent, b)
+                            if ri != rj:
+                                if ri < rj:
+                                    parent[rj] = ri
+                                else:
+                                    parent[ri] = rj
     for b in range(nb):
         counts[b] = slots[b + 1]
-    return counts
+    if not fuse:
+        return counts, np.empty(0, dtype=np.int64)
+    return counts, _root_sizes(parent)
 
 
 @njit(**JIT)

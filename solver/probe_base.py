@@ -28,16 +28,31 @@ def _state_key(sim) -> tuple:
 class SampleData:
     """The arrays of one sample that several probes read, each read from the simulation once:
     :func:`sim_positions`, :func:`sim_velocities`, the positions folded into [0, L) by
-    :func:`solver.neighbours.wrapped` and ``sim.energy()``. The probes only read them (never write
-    into them), so a probe sees the bits it would read itself."""
+    :func:`solver.neighbours.wrapped`, ``sim.energy()``, ``sim.collision_counts`` and the results of
+    kernels shared by two probes (:meth:`shared`). The probes only read them (never write into
+    them), so a probe sees the bits it would read itself."""
 
-    __slots__ = ("sim", "key", "_pos", "_vel", "_wrapped", "_energy")
+    __slots__ = ("sim", "key", "_pos", "_vel", "_wrapped", "_energy", "_counts", "_memo")
 
     def __init__(self, sim):
         self.sim = sim
         self.key = _state_key(sim)
-        self._pos = self._vel = self._energy = None
+        self._pos = self._vel = self._energy = self._counts = None
         self._wrapped: dict[float, np.ndarray] = {}
+        self._memo: dict = {}
+
+    def collision_counts(self) -> np.ndarray:
+        """``sim.collision_counts`` as an (N,) int64 array (``np.asarray(..., dtype=np.int64)``)."""
+        if self._counts is None:
+            self._counts = np.asarray(self.sim.collision_counts, dtype=np.int64)
+        return self._counts
+
+    def shared(self, key, compute):
+        """``compute()``, called once per sample for a ``key`` (a hashable object of the probes that
+        share the result, e.g. one kernel call that gives two probes their values)."""
+        if key not in self._memo:
+            self._memo[key] = compute()
+        return self._memo[key]
 
     def energy(self):
         """``sim.energy()`` (E = K / K(0), Luding 2002, Eq. (3)), as the simulation returns it."""

@@ -258,7 +258,11 @@ class PairCorrelationProbe(Probe):
     shares_sample_data = True
 
     def sample(self, sim, k, tau):
-        return {"g": self.pair_correlation(self.sample_data(sim).positions())}
+        data = self.sample_data(sim)
+        sweep = self.__dict__.get("_rdf_clusters")
+        if sweep is not None:  # the pair counts of the sweep shared with the clusters probe
+            return {"g": sweep.result(data)[0].astype(np.float64) / self._ideal}
+        return {"g": self.pair_correlation(data.positions())}
 
 
 class _IntervalCounts:
@@ -509,8 +513,10 @@ class CollisionCountProbe(Probe):
         self._start_counts = np.asarray(sim.collision_counts, dtype=np.int64).copy()
         self._start_t = float(sim.t)
 
+    shares_sample_data = True
+
     def sample(self, sim, k, tau):
-        counts = np.asarray(sim.collision_counts, dtype=np.int64)
+        counts = self.sample_data(sim).collision_counts()  # read once per sample (also by snapshot)
         # the engine's counters are 32-bit: a difference modulo 2^32 is the count
         delta = (counts - self._start_counts) % COUNT_TOP
         window = float(sim.t) - self._start_t
@@ -606,7 +612,7 @@ class SnapshotProbe(Probe):
     def _sample(self, sim, data, tau):
         """:meth:`sample` with this sample's shared arrays ``data`` (read only when a snapshot is due)."""
         prev_counts, prev_t, prev_tau = self._memory.prev_counts, self._memory.prev_t, self._prev_tau
-        counts = np.asarray(sim.collision_counts, dtype=np.int64)
+        counts = data.collision_counts()
         t = float(sim.t)
         tol = 1.0 + 1e-9
         pending = np.isnan(self._tau)
@@ -959,7 +965,48 @@ def make_probes(
     else:
         probes = [_PROBE_CLASSES[n](scene, resolved[n]) for n in names]
     share_sample_data(probes)  # positions and velocities read once per sample (solver/probe_base.py)
+    _share_rdf_sweep(probes)
     return probes
+
+
+class _RdfClusterSweep:
+    """One sweep per sample for the 2D ``rdf`` and ``clusters`` probes of one :func:`make_probes`
+    list (:func:`solver.neighbours.pair_counts_and_cluster_sizes`): the rdf's cell sweep also joins
+    the clusters, whose bonds (within ``(1 + S) d``) are among the distances the rdf computes. The
+    pair counts are the integers of :func:`solver.neighbours.pair_counts` and the cluster sizes
+    those of :func:`solver.neighbours.cluster_sizes` (in another order; the clusters probe's
+    variables do not depend on it), so both probes write the bits they write alone."""
+
+    def __init__(self, L, edges, diam, S):
+        self.L, self.edges, self.diam, self.S = L, edges, diam, S
+
+    def result(self, data):
+        """(pair counts, cluster sizes) of this sample (computed once, kept in ``data``)."""
+        from solver.neighbours import pair_counts_and_cluster_sizes
+
+        return data.shared(
+            self,
+            lambda: pair_counts_and_cluster_sizes(
+                data.wrapped_positions(self.L), self.L, self.edges, self.diam, self.S
+            ),
+        )
+
+
+def _share_rdf_sweep(probes) -> None:
+    """Give a 2D ``rdf`` probe and a ``clusters`` probe of one cutoff one :class:`_RdfClusterSweep`
+    where it can serve both (:func:`solver.neighbours.rdf_sweep_takes_clusters`)."""
+    rdf = [p for p in probes if type(p) is PairCorrelationProbe]
+    clu = [p for p in probes if type(p) is ClusterProbe and len(p._S) == 1]
+    if not (rdf and clu and hasattr(rdf[0], "_sample_cache")):
+        return
+    from solver.neighbours import rdf_sweep_takes_clusters  # (the kernels load only when asked for)
+
+    r, c = rdf[0], clu[0]
+    edges = r._edges * r._d
+    n, L, d_max = r.scene.n_particles, r._L, float(np.max(c._d))
+    if not rdf_sweep_takes_clusters(n, L, float(edges[-1]), d_max, c.cutoff):
+        return
+    r._rdf_clusters = c._rdf_clusters = _RdfClusterSweep(L, edges, c._d, c.cutoff)
 
 
 #: The scene of :func:`warm_up`: large enough (L = 17.7 d) for every probe's main kernel path (the rdf's

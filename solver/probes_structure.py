@@ -273,7 +273,12 @@ class ClusterProbe(Probe):
     shares_sample_data = True
 
     def sample(self, sim, k, tau):
-        all_sizes = self.cluster_sizes_all(self.sample_data(sim).positions())
+        data = self.sample_data(sim)
+        sweep = self.__dict__.get("_rdf_clusters")  # the rdf probe's sweep, shared (solver/probes.py)
+        if sweep is not None:
+            all_sizes = [sweep.result(data)[1]]
+        else:
+            all_sizes = self.cluster_sizes_all(data.positions())
         mean, mmax, wmean = self._moments(all_sizes[0])
         # clusters of each size 0 .. N, summed over the bins [e_b, e_b+1) (O(N), no search)
         e = self._edges

@@ -108,6 +108,59 @@ def test_fused_cluster_sweep_finds_the_pair_list_clusters(cooled, poly):
         assert np.array_equal(np.sort(fused), np.sort(nb.ckdtree_cluster_sizes(x, L, diam, S)))
 
 
+@pytest.mark.parametrize("poly", [False, True])
+def test_rdf_sweep_with_clusters_gives_the_pair_counts_and_the_clusters(cooled, poly):
+    """One sweep for the rdf and the clusters of one cutoff: the counts of pair_counts, the cluster
+    sizes of cluster_sizes (as multisets), on a cooled state, dense blobs and a lattice whose
+    distances lie near the cutoff and the bin edges."""
+    scene, sim = cooled
+    d, L = scene.mean_diameter, scene.box_length
+    rng = np.random.default_rng(8)
+    blobs = rng.uniform(0, L, (6, 2))[rng.integers(0, 6, 2000)] + rng.normal(scale=2 * d, size=(2000, 2))
+    blobs = np.concatenate([blobs, rng.uniform(0, L, (1000, 2)), [(0.0, 0.0), (L - 1e-6, L - 1e-6)]])
+    g = np.stack(np.meshgrid(np.arange(30.0), np.arange(30.0)), -1).reshape(-1, 2) * 1.1 * d
+    cases = [
+        (sim.positions, L, d * (0.5 + 0.02 * np.arange(226))),
+        (nb.wrapped(blobs, L), L, d * (0.5 + 0.02 * np.arange(226))),
+        (g, 33.0 * d, d * np.arange(0.5, 5.01, 0.275)),
+    ]
+    for x, box, edges in cases:
+        diam = np.full(x.shape[0], d)
+        if poly:
+            diam = diam * rng.uniform(0.8, 1.0, diam.size)
+        for S in (0.0, 0.1, 0.2):
+            counts, sizes = nb.pair_counts_and_cluster_sizes(x, box, edges, diam, S)
+            assert np.array_equal(counts, nb.pair_counts(x, box, edges))
+            ref = nb.cluster_sizes(x, box, diam, [S])[0]
+            assert sizes.sum() == x.shape[0] and np.array_equal(np.sort(sizes), np.sort(ref))
+
+
+def test_rdf_sweep_with_clusters_declines_a_cutoff_beyond_r_max_or_a_small_box():
+    x = np.random.default_rng(9).uniform(0, 20.0, (400, 2))
+    edges = np.linspace(0.5, 2.0, 31)
+    assert nb.pair_counts_and_cluster_sizes(x, 20.0, edges, np.ones(400), 1.5) is None  # 2.5 > 2.0
+    assert nb.pair_counts_and_cluster_sizes(x, 20.0, edges, np.ones(400), 1.0) is not None  # 2.0 = r_max
+    assert nb.pair_counts_and_cluster_sizes(x, 4.5, edges, np.ones(400), 0.1) is None  # 4 rdf cells a side
+    assert nb.pair_counts_and_cluster_sizes(x[:0], 20.0, edges, np.ones(1), 0.1) is None
+
+
+def test_make_probes_shares_the_rdf_sweep_with_one_cutoff_clusters_in_2d_only():
+    from solver.probes import make_probes
+
+    scene = Scene(1500, packing_fraction=0.25, restitution=0.7, tc=1e-5, seed=3)
+    r, c = make_probes(["rdf", "clusters"], scene)
+    assert r._rdf_clusters is c._rdf_clusters
+    for names, opts in (
+        (["rdf"], {}),
+        (["clusters"], {}),
+        (["rdf", "clusters"], {"clusters": {"S": [0.1, 0.2]}}),  # several cutoffs: their own search
+        (["rdf", "clusters"], {"rdf": {"r_max": 1.06}}),  # the cutoff 1.1 d beyond r_max
+    ):
+        assert not any("_rdf_clusters" in p.__dict__ for p in make_probes(names, scene, opts)), names
+    scene3 = Scene(1500, packing_fraction=0.25, restitution=0.7, tc=1e-5, seed=3, dimension=3)
+    assert not any("_rdf_clusters" in p.__dict__ for p in make_probes(["rdf", "clusters"], scene3))
+
+
 def test_fused_cluster_sweep_in_a_box_of_two_cells_falls_back_to_the_pair_list():
     rng = np.random.default_rng(6)
     L, d = 3.0, 1.0
