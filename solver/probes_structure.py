@@ -495,8 +495,8 @@ class FlowProbe(Probe):
             kcg = np.where(occ, 0.5 * (jx * jx + jy * jy) / mass, 0.0)
             noise = np.where(cnt >= 2, (ke - kcg) / (cnt - 1), 0.0)
         flow = float(np.sum(np.where(cnt >= 2, kcg - noise, 0.0))) / K0
-        # Fourier modes
-        fx, fy, fr = np.fft.rfft2(jx), np.fft.rfft2(jy), np.fft.rfft2(cnt.astype(np.float64))
+        # Fourier modes: the three fields in one call (each 2D transform is computed as on its own)
+        fx, fy, fr = np.fft.rfft2(np.stack([jx, jy, cnt.astype(np.float64)]))
         jl = self._cx * fx + self._cy * fy
         jt = self._cx * fy - self._cy * fx
         norm = self._n / (2.0 * self._M * K0)
@@ -529,12 +529,16 @@ class FlowProbe(Probe):
             ux = np.where(occ, jx / mass, 0.0)
             uy = np.where(occ, jy / mass, 0.0)
 
-        def corr(a, axis):  # sum over the other axis of the circular autocorrelation along `axis`
-            f = np.fft.rfft(a, axis=axis)
-            return np.fft.irfft(np.sum(f.real**2 + f.imag**2, axis=1 - axis), n=nb)
-
-        num = corr(uy, 1) + corr(ux, 0)  # u_y along x, u_x along y: the transverse components
-        den = corr(w, 1) + corr(w, 0)
+        # the circular autocorrelations along x (of u_y and w) and along y (of u_x and w), each summed
+        # over the other axis: two transforms of two fields and one inverse of four (the same
+        # one-dimensional transforms and sums as one field at a time)
+        fa = np.fft.rfft(np.stack([uy, w]), axis=2)
+        fb = np.fft.rfft(np.stack([ux, w]), axis=1)
+        pa = np.sum(fa.real**2 + fa.imag**2, axis=1)
+        pb = np.sum(fb.real**2 + fb.imag**2, axis=2)
+        c_uy, c_w_x, c_ux, c_w_y = np.fft.irfft(np.concatenate([pa, pb]), n=nb)
+        num = c_uy + c_ux  # u_y along x, u_x along y: the transverse components
+        den = c_w_x + c_w_y
         half = nb // 2 + 1
         with np.errstate(invalid="ignore", divide="ignore"):
             c = num[:half] / den[:half]

@@ -197,6 +197,67 @@ def _psi6_reference(x, L, rc):
     return nb.bond_order(*nb.sorted_pairs(x, L, rc), rc)
 
 
+def _flow_fourier_reference(p, cnt, mass, jx, jy, K0):
+    """The flow probe's spectra and vortex length one field at a time (the code before the fields
+    were stacked into one transform call)."""
+    nb_ = p.boxes_per_side
+    fx, fy, fr = np.fft.rfft2(jx), np.fft.rfft2(jy), np.fft.rfft2(cnt.astype(np.float64))
+    jl = p._cx * fx + p._cy * fy
+    jt = p._cx * fy - p._cy * fx
+    norm = p._n / (2.0 * p._M * K0)
+    occ = cnt > 0
+    w = occ.astype(np.float64)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        ux = np.where(occ, jx / mass, 0.0)
+        uy = np.where(occ, jy / mass, 0.0)
+
+    def corr(a, axis):
+        f = np.fft.rfft(a, axis=axis)
+        return np.fft.irfft(np.sum(f.real**2 + f.imag**2, axis=1 - axis), n=nb_)
+
+    num = corr(uy, 1) + corr(ux, 0)
+    den = corr(w, 1) + corr(w, 0)
+    half = nb_ // 2 + 1
+    with np.errstate(invalid="ignore", divide="ignore"):
+        c = num[:half] / den[:half]
+    vortex = math.nan
+    for r in range(1, half):
+        if c[r] <= 0.0:
+            vortex = (r - 1 + c[r - 1] / (c[r - 1] - c[r])) * p._b / p._d
+            break
+    return {
+        "transverse_spectrum": norm * p._shell_mean(jt.real**2 + jt.imag**2),
+        "longitudinal_spectrum": norm * p._shell_mean(jl.real**2 + jl.imag**2),
+        "structure_factor": p._shell_mean(fr.real**2 + fr.imag**2) / p._n,
+        "vortex_length": np.float64(vortex),
+    }
+
+
+@pytest.mark.parametrize("box", [4.0, 3.0, 7.3])  # 24, 32, 13 boxes a side (even and odd)
+def test_flow_fourier_modes_of_the_stacked_fields_are_the_bits_of_one_field_at_a_time(cooled, box):
+    from solver.probes import make_probes
+
+    scene, sim = cooled
+    (p,) = make_probes(["flow"], scene, {"flow": {"box": box}})
+    out = p.sample(sim, 0, 1.0)
+    cnt, mass, jx, jy, _ = p.fields(sim)
+    ref = _flow_fourier_reference(p, cnt, mass, jx, jy, float(sim.K0))
+    for key, val in ref.items():
+        assert np.array_equal(bits(np.asarray(out[key])), bits(np.asarray(val))), key
+    # random fields, of any scale, with empty boxes
+    rng = np.random.default_rng(11)
+    for _ in range(20):
+        shape = (p.boxes_per_side,) * 2
+        cnt = rng.integers(0, 4, shape)
+        mass = cnt * 1.0
+        jx, jy = rng.normal(size=(2, *shape)) * 10.0 ** rng.uniform(-8, 2) * (cnt > 0)
+        ref = _flow_fourier_reference(p, cnt, mass, jx, jy, 1.0)
+        fx, fy, fr = np.fft.rfft2(np.stack([jx, jy, cnt.astype(np.float64)]))
+        assert np.array_equal(bits(fr), bits(np.fft.rfft2(cnt.astype(np.float64))))
+        got = p._vortex_length(cnt > 0, mass, jx, jy)
+        assert np.array_equal(bits(np.float64(got)), bits(ref["vortex_length"]))
+
+
 def test_bond_order_sweep_is_the_pair_list_psi6_bit_for_bit(cooled):
     scene, sim = cooled
     rc = 1.2 * scene.mean_diameter
