@@ -10,7 +10,8 @@ after one untimed call.
     python benchmarks/bench_probes3d.py --run 100000 --tau-max 100 --ab DIR_A DIR_B --rounds 2
 
 ``all (one list)`` is one sample of all the probes made together by ``make_probes`` (as a run makes
-them: they share the positions and velocities of a sample). ``--run N`` times a spheres3d-like run
+them: they share the positions and velocities of a sample); ``sim.positions`` and ``sim.velocities``
+one read of the simulation's properties (once per sample in a run). ``--run N`` times a spheres3d-like run
 instead (``jobs/spheres3d.toml``'s scene, probes and tau grid up to ``--tau-max``, r = 0.6, seed 0,
 ``--equilibrate`` elastic collisions per sphere), every probe in CPU time: the probe share of the run
 with and without the equilibration.
@@ -77,6 +78,14 @@ def time_probes(n: int, tau: float, reps: int, cache: Path, names=NAMES) -> dict
             p.sample(sim, 1, tau)
             ts.append(time.process_time() - t)
         out[name] = 1e3 * float(np.median(ts))
+    for name in ("positions", "velocities"):  # Simulation's properties (read once per sample by the probes)
+        getattr(sim, name)
+        ts = []
+        for _ in range(reps):
+            t = time.process_time()
+            getattr(sim, name)
+            ts.append(time.process_time() - t)
+        out[f"sim.{name}"] = 1e3 * float(np.median(ts))
     probes = make_probes(list(names), scene, {k: v for k, v in OPTIONS.items() if k in names})
     ts = []
     for rep in range(reps + 1):
@@ -175,7 +184,7 @@ def main(argv=None) -> int:
     print("| N | probe | A ms | B ms | A/B |")
     print("|---|---|---|---|---|")
     for n in map(str, a.n):
-        for p in [*a.probes, "sum", "all (one list)"]:
+        for p in [*a.probes, "sum", "all (one list)", "sim.positions", "sim.velocities"]:
             if p == "sum":
                 va = [sum(v for q, v in r[n].items() if q in a.probes) for r in got["A"]]
                 vb = [sum(v for q, v in r[n].items() if q in a.probes) for r in got["B"]]

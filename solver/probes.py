@@ -517,8 +517,9 @@ class CollisionCountProbe(Probe):
 
     def sample(self, sim, k, tau):
         counts = self.sample_data(sim).collision_counts()  # read once per sample (also by snapshot)
-        # the engine's counters are 32-bit: a difference modulo 2^32 is the count
-        delta = (counts - self._start_counts) % COUNT_TOP
+        # the engine's counters are 32-bit: a difference modulo 2^32 is the count (for int64, x % 2^32
+        # is x & (2^32 - 1), the same integers without numpy's integer division)
+        delta = (counts - self._start_counts) & (COUNT_TOP - 1)
         window = float(sim.t) - self._start_t
         hist = self.histogram(delta)
         self._start_counts = counts.copy()
