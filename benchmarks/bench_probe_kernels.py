@@ -116,6 +116,18 @@ def kernel_rows(n, scene, sim, x, L, d, edges, same_c, same_g, reps):
         ),
         ("rdf", lambda: nb.ckdtree_pair_counts(x, L, edges), lambda: nb.pair_counts(x, L, edges), same_g),
     ]
+    if hasattr(nb, "pair_counts_and_cluster_sizes"):  # the rdf's sweep also joins the clusters
+        dd = np.asarray(d, dtype=np.float64)
+
+        def both():
+            return nb.pair_counts(x, L, edges), nb.cluster_sizes(x, L, dd, [0.1])[0]
+
+        def fused():
+            return nb.pair_counts_and_cluster_sizes(x, L, edges, dd, 0.1)
+
+        (g0, c0), (g1, c1) = both(), fused()
+        same_f = np.array_equal(g0, g1) and np.array_equal(np.sort(c0), np.sort(c1))
+        rows.append(("rdf + clusters, one sweep (before: two)", both, fused, same_f))
     for name, before, after, same in rows:
         tb, ta = timed(before, reps), timed(after, reps)
         print(
