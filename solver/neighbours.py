@@ -7,10 +7,12 @@ half stencil (own cell, then the cells at offsets (1, 0), (-1, 1), (0, 1), (1, 1
 3 cells per side (the stencil would visit a cell pair twice) every pair of cells is visited once
 directly. The pair search for psi6 (:func:`sorted_pairs`, summed in the same sweep by
 :func:`bond_order_sweep`) works in the cell order and uses cells of about one particle (never smaller
-than the cutoff). The rdf (:func:`pair_counts`) and the clusters of one cutoff
-(:func:`_cluster_roots`, union-find inside the sweep) visit the same cell pairs as contiguous row
-ranges of the cell-sorted arrays instead (their results are integers: the visiting order does not
-matter; psi6 sums are floating-point and keep the order of the pair list). The engine's own cell lists
+than the cutoff). The rdf (:func:`pair_counts`), the clusters of one cutoff (:func:`_cluster_roots`,
+union-find inside the sweep) and psi6 (:func:`bond_order_sweep`) visit the same cell pairs as
+contiguous row ranges of the cell-sorted arrays, each range with its periodic image (no wrap per
+distance; for every pair within the cutoff the same floating-point operation as the wrap); the
+rdf's and the clusters' results are integers (the visiting order does not matter), psi6 sums are
+floating-point and the ranges meet them in the order of the pair list. The engine's own cell lists
 (:mod:`solver.engine`) are not reused: they are linked lists in the engine's internal row order
 with cells of one to three diameters, too small for ``rdf`` (5 d) and slower to walk than the
 sorted arrays here; a counting sort costs a few per cent of a probe.
@@ -64,6 +66,26 @@ def gather_rows(P, ids, c0, L):
         j = ids[i]
         for c in range(2):
             p = P[i, c0 + c]
+            if L > 0.0 and not (0.0 < p < L):
+                p = p % L
+            out[j, c] = p
+    return out
+
+
+@njit(**JIT)
+def gather_rows3(P, ids, c0, c2, L):
+    """:func:`gather_rows` for spheres: ``out[ids[i]] = (P[i, c0], P[i, c0 + 1], P[i, c2])`` ((N, 3)
+    float64, particle order), folded ``% L`` when ``L > 0``: the bits of the 3D
+    ``Simulation.positions`` (``P[:, [X, Y, Z]] % L`` scattered by ``ids``, ``c0 = X, c2 = Z``) and
+    ``Simulation.velocities`` (``c0 = VX, c2 = VZ``, ``L = 0``). The folding is :func:`gather_rows`'
+    (a coordinate in ``(0, L)`` is its own remainder, the others take Python's ``%``, as
+    ``np.mod``)."""
+    n = P.shape[0]
+    out = np.empty((n, 3))
+    for i in range(n):
+        j = ids[i]
+        for c in range(3):
+            p = P[i, c0 + c] if c < 2 else P[i, c2]
             if L > 0.0 and not (0.0 < p < L):
                 p = p % L
             out[j, c] = p
@@ -303,13 +325,17 @@ def _cluster_roots(x, L, diam, poly, f):
         ds[0] = diam[0]
     cut0 = f * ds[0]
     cut02 = cut0 * cut0
-    hb = 0.5 * L
     parent = np.arange(n)
     rlo = np.empty(4, dtype=np.int64)
     rhi = np.empty(4, dtype=np.int64)
+    # the periodic image of each range: for a pair within the cutoff, that of _min_image (the same
+    # operation, d + L, d - L or d; any other image is farther than L - 2 w >= w >= the cutoff)
+    rsx = np.empty(4)
+    rsy = np.empty(4)
     for cy in range(nc):
         row = cy * nc
         ny = cy + 1 if cy + 1 < nc else 0
+        sy = 0.0 if cy + 1 < nc else L
         r0 = ny * nc
         for cx in range(nc):
             c = row + cx
@@ -320,21 +346,29 @@ def _cluster_roots(x, L, diam, poly, f):
                 own_end = start[c + 1]
                 rlo[nr] = start[row]
                 rhi[nr] = start[row + 1]
+                rsx[nr] = L
+                rsy[nr] = 0.0
                 nr += 1
             lo = cx - 1
             hi = cx + 1
             if lo < 0:
                 rlo[nr] = start[r0 + nc - 1]
                 rhi[nr] = start[r0 + nc]
+                rsx[nr] = -L
+                rsy[nr] = sy
                 nr += 1
                 lo = 0
             if hi >= nc:
                 rlo[nr] = start[r0]
                 rhi[nr] = start[r0 + 1]
+                rsx[nr] = L
+                rsy[nr] = sy
                 nr += 1
                 hi = nc - 1
             rlo[nr] = start[r0 + lo]
             rhi[nr] = start[r0 + hi + 1]
+            rsx[nr] = 0.0
+            rsy[nr] = sy
             nr += 1
             for a in range(start[c], start[c + 1]):
                 xa = xs[a]
@@ -343,12 +377,16 @@ def _cluster_roots(x, L, diam, poly, f):
                     if q < 0:
                         b0 = a + 1
                         b1 = own_end
+                        sx = 0.0
+                        sy_ = 0.0
                     else:
                         b0 = rlo[q]
                         b1 = rhi[q]
+                        sx = rsx[q]
+                        sy_ = rsy[q]
                     for b in range(b0, b1):
-                        ex = _min_image(xs[b] - xa, L, hb)
-                        ey = _min_image(ys[b] - ya, L, hb)
+                        ex = (xs[b] - xa) + sx
+                        ey = (ys[b] - ya) + sy_
                         r2 = ex * ex + ey * ey
                         if poly:
                             cut = f * (0.5 * (ds[a] + ds[b]))
@@ -363,6 +401,13 @@ def _cluster_roots(x, L, diam, poly, f):
                                     parent[rj] = ri
                                 else:
                                     parent[ri] = rj
+    return _root_sizes(parent)
+
+
+@njit(**JIT)
+def _root_sizes(parent):
+    """The size of every tree of a union-find forest ((n_trees,) int64, in the order of the roots)."""
+    n = parent.shape[0]
     size = np.zeros(n, dtype=np.int64)
     for i in range(n):
         size[_find(parent, i)] += 1
@@ -429,15 +474,54 @@ def pair_counts(x, L, edges):
     return _pair_counts_stencil(x, L, edges)
 
 
+def pair_counts_and_cluster_sizes(x, L, edges, diam, S):
+    """:func:`pair_counts` ``(x, L, edges)`` and :func:`cluster_sizes` ``(x, L, diam, [S])[0]`` from one
+    sweep (the rdf's, :func:`_rdf_sweep`), or None where that sweep cannot give both: a cluster
+    cutoff ``(1 + S) max(d)`` beyond ``edges[-1]``, or a box of fewer than ``2 RDF_SPLIT + 1`` rdf
+    cells a side (the caller then calls the two functions). The counts are those of
+    :func:`pair_counts` and the clusters those of :func:`cluster_sizes` (the same bonds; the sizes
+    in another order, which :func:`cluster_sizes` does not promise either)."""
+    x = np.ascontiguousarray(x, dtype=np.float64)
+    edges = np.ascontiguousarray(edges, dtype=np.float64)
+    diam = np.ascontiguousarray(diam, dtype=np.float64)
+    if not rdf_sweep_takes_clusters(x.shape[0], L, float(edges[-1]), float(diam.max()), S):
+        return None
+    poly = bool(np.ptp(diam) > 0.0)
+    return _rdf_sweep(x, float(L), edges, RDF_SPLIT, diam if poly else diam[:1], poly, 1.0 + float(S))
+
+
+def rdf_sweep_takes_clusters(n, L, r_max, d_max, S) -> bool:
+    """Whether :func:`pair_counts_and_cluster_sizes` can give both results for ``n`` particles of
+    largest diameter ``d_max`` in a box of side ``L``, rdf edges up to ``r_max`` (m) and cutoff ``S``:
+    the cluster cutoff within ``r_max`` and the rdf's row ranges (``2 RDF_SPLIT + 1`` cells a side)."""
+    k = RDF_SPLIT
+    return n > 0 and (1.0 + float(S)) * float(d_max) <= float(r_max) and int(L / (r_max / k)) >= 2 * k + 1
+
+
 @njit(**JIT)
 def _pair_counts_rows(x, L, edges, k):
     """:func:`pair_counts` on cells of side ``>= edges[-1] / k`` with row ranges (needs ``nc >= 2k + 1``)."""
+    return _rdf_sweep(x, L, edges, k, np.empty(1), False, 0.0)[0]
+
+
+@njit(**JIT)
+def _rdf_sweep(x, L, edges, k, diam, poly, f):
+    """The sweep of :func:`_pair_counts_rows`; with ``f > 0`` it also joins the clusters of cutoff
+    factor ``f = 1 + S`` (union-find), for :func:`pair_counts_and_cluster_sizes`.
+
+    Returns ``(counts, sizes)``: the pair counts, and the cluster sizes ((n_clusters,) int64, in the
+    order of each cluster's first particle in cell order; empty without ``f > 0``). The bond test is
+    :func:`_cluster_roots`' (``r^2 < cut^2``, ``cut = f (d_a + d_b)/2`` when ``poly``, else ``f d``,
+    ``diam`` (N,) in particle order or ``diam[:1]``) on the squared distances the rdf computes
+    (``dx = (x_b - x_a) + s_x`` with the range's image, as there); needs ``f max(d) <= edges[-1]``,
+    so that every bond is among the distances the rdf keeps, and every pair is visited once: the
+    bonds, hence the clusters, are those of :func:`_cluster_roots`."""
     n = x.shape[0]
     nb = edges.shape[0] - 1
     e2 = edges * edges
+    hi2 = e2[nb]
     e0 = edges[0]
     inv_dr = nb / (edges[nb] - edges[0])
-    hb = 0.5 * L
     counts = np.zeros(nb, dtype=np.int64)
     nc, start, order = cell_list(x, L, edges[nb] / k)
     xs = np.empty(n)
@@ -446,6 +530,21 @@ def _pair_counts_rows(x, L, edges, k):
         xs[a] = x[order[a], 0]
         ys[a] = x[order[a], 1]
     buf = np.empty(n)
+    fuse = f > 0.0
+    bbuf = np.empty(n if fuse else 1, dtype=np.int64)
+    dbuf = np.empty(n if fuse else 1)
+    parent = np.arange(n if fuse else 0)
+    ds = np.empty(n if fuse and poly else 1)
+    if fuse and poly:
+        dmax = 0.0
+        for a in range(n):
+            ds[a] = diam[order[a]]
+            dmax = max(dmax, ds[a])
+        cut0 = f * dmax  # the largest cutoff: a superset of the bonds, each tested with its own
+    else:
+        ds[0] = diam[0]
+        cut0 = f * ds[0]
+    cut02 = cut0 * cut0
     # slots: 0 for r <= edges[0], 1 + b for bin b, nb + 1 for r > edges[-1]
     ext = np.empty(nb + 3)
     ext[0] = -np.inf
@@ -456,6 +555,11 @@ def _pair_counts_rows(x, L, edges, k):
     # first range starts after the particle itself and is handled apart)
     rlo = np.empty(2 * k + 2, dtype=np.int64)
     rhi = np.empty(2 * k + 2, dtype=np.int64)
+    # the periodic image of each range, (sx, sy) in {-L, 0, L}: for a pair within edges[-1] it is the
+    # image of scipy's wrap (|d| > L/2: d -+ L), the same floating-point operation (d + L, d - L or
+    # d); every other image is farther than L - (k + 1) w >= k w >= edges[-1] (w the cell side)
+    rsx = np.empty(2 * k + 2)
+    rsy = np.empty(2 * k + 2)
     for cy in range(nc):
         row = cy * nc
         for cx in range(nc):
@@ -468,47 +572,71 @@ def _pair_counts_rows(x, L, edges, k):
                 own_end = start[row + nc]
                 rlo[nr] = start[row]
                 rhi[nr] = start[row + cx + k - nc + 1]
+                rsx[nr] = L
+                rsy[nr] = 0.0
                 nr += 1
             # rows cy + 1 .. cy + k: cells cx - k .. cx + k
             for dy in range(1, k + 1):
                 ny = cy + dy
+                sy = 0.0
                 if ny >= nc:
                     ny -= nc
+                    sy = L
                 r0 = ny * nc
                 lo = cx - k
                 hi = cx + k
                 if lo < 0:
                     rlo[nr] = start[r0 + lo + nc]
                     rhi[nr] = start[r0 + nc]
+                    rsx[nr] = -L
+                    rsy[nr] = sy
                     nr += 1
                     lo = 0
                 if hi >= nc:
                     rlo[nr] = start[r0]
                     rhi[nr] = start[r0 + hi - nc + 1]
+                    rsx[nr] = L
+                    rsy[nr] = sy
                     nr += 1
                     hi = nc - 1
                 rlo[nr] = start[r0 + lo]
                 rhi[nr] = start[r0 + hi + 1]
+                rsx[nr] = 0.0
+                rsy[nr] = sy
                 nr += 1
             for a in range(start[c], start[c + 1]):
                 xa = xs[a]
                 ya = ys[a]
                 m = 0
+                mb = 0
                 for q in range(-1, nr):
                     if q < 0:
                         b0 = a + 1
                         b1 = own_end
+                        sx = sy = 0.0
                     else:
                         b0 = rlo[q]
                         b1 = rhi[q]
+                        sx = rsx[q]
+                        sy = rsy[q]
                     # squared distances first (a branch-free loop), then the bins
-                    for b in range(b0, b1):
-                        dx = xs[b] - xa
-                        dy = ys[b] - ya
-                        dx = dx + L if dx < -hb else (dx - L if dx > hb else dx)
-                        dy = dy + L if dy < -hb else (dy - L if dy > hb else dy)
-                        buf[m] = dx * dx + dy * dy
-                        m += 1
+                    if fuse:  # and the partners within the cluster cutoff (all of them if poly)
+                        for b in range(b0, b1):
+                            dx = (xs[b] - xa) + sx
+                            dy = (ys[b] - ya) + sy
+                            r2 = dx * dx + dy * dy
+                            buf[m] = r2
+                            m += 1 if r2 <= hi2 else 0
+                            bbuf[mb] = b
+                            dbuf[mb] = r2
+                            mb += 1 if r2 < cut02 else 0
+                    else:
+                        for b in range(b0, b1):
+                            dx = (xs[b] - xa) + sx
+                            dy = (ys[b] - ya) + sy
+                            r2 = dx * dx + dy * dy
+                            buf[m] = r2
+                            m += 1 if r2 <= hi2 else 0
                 # every distance gets a slot, without a data-dependent branch (half of them are
                 # beyond edges[-1]): slot s holds ext[s] < r^2 <= ext[s + 1]
                 for j in range(m):
@@ -520,9 +648,27 @@ def _pair_counts_rows(x, L, edges, k):
                     while ext[s + 1] < r2:
                         s += 1
                     slots[s] += 1
+                if fuse:
+                    for j in range(mb):
+                        b = bbuf[j]
+                        if poly:
+                            cut = f * (0.5 * (ds[a] + ds[b]))
+                            bond = dbuf[j] < cut * cut
+                        else:
+                            bond = True
+                        if bond:
+                            ri = _find(parent, a)
+                            rj = _find(parent, b)
+                            if ri != rj:
+                                if ri < rj:
+                                    parent[rj] = ri
+                                else:
+                                    parent[ri] = rj
     for b in range(nb):
         counts[b] = slots[b + 1]
-    return counts
+    if not fuse:
+        return counts, np.empty(0, dtype=np.int64)
+    return counts, _root_sizes(parent)
 
 
 @njit(**JIT)
@@ -674,6 +820,128 @@ def box_sums(x, v, m, b, nb):
 @njit(**JIT)
 def bond_order_sweep(x, L, rcut):
     """:func:`bond_order` of :func:`sorted_pairs` ``(x, L, rcut)`` in one pass, without the pair list.
+
+    The cells of :func:`sorted_pairs`; each disk meets the later disks of its own cell and the next
+    cell of its row, then the three cells of the next row, as contiguous ranges of the cell-sorted
+    arrays in the order of the half stencil (own cell, (1, 0), (-1, 1), (0, 1), (1, 1); a wrapped
+    cell in its place). A sum ``psi6(j)`` only receives the bonds of disk j, and these come in the
+    order of the pair list (the disks of a cell one after the other, each with its later partners in
+    stencil order; a disk of another cell once per disk of this one): every sum sees the same terms
+    in the same order as in :func:`bond_order`, the same bits. Each range carries its periodic image
+    ``(sx, sy)`` in ``{-L, 0, L}``: for a pair within ``rcut`` it is the image of :func:`_min_image`
+    (the same operation, ``d + L``, ``d - L`` or ``d``; any other image is farther than
+    ``L - 2 w >= w >= rcut``). Boxes of fewer than 3 cells a side: :func:`_bond_order_stencil_sweep`.
+    Returns ``(re, im, nnb)`` as :func:`bond_order`."""
+    n = x.shape[0]
+    side = max(rcut, math.sqrt(CELL_OCCUPANCY * L * L / max(n, 1)))
+    if int(L / side) < 3:
+        return _bond_order_stencil_sweep(x, L, rcut)
+    nc, start, order = cell_list(x, L, side)
+    xs = np.empty(n)
+    ys = np.empty(n)
+    for a in range(n):
+        xs[a] = x[order[a], 0]
+        ys[a] = x[order[a], 1]
+    r2 = rcut * rcut
+    sre = np.zeros(n)
+    sim = np.zeros(n)
+    snb = np.zeros(n, dtype=np.int64)
+    rlo = np.empty(3, dtype=np.int64)
+    rhi = np.empty(3, dtype=np.int64)
+    rsx = np.empty(3)
+    for cy in range(nc):
+        row = cy * nc
+        ny = cy + 1
+        sy = 0.0
+        if ny >= nc:
+            ny = 0
+            sy = L
+        r0 = ny * nc
+        for cx in range(nc):
+            c = row + cx
+            if start[c] == start[c + 1]:
+                continue
+            nr = 0
+            if cx + 1 < nc:
+                own_end = start[c + 2]
+            else:  # the next cell of the row is cell 0
+                own_end = start[c + 1]
+                rlo[nr] = start[row]
+                rhi[nr] = start[row + 1]
+                rsx[nr] = L
+                nr += 1
+            own_ranges = nr  # ranges of the own row (image (sx, 0)); the next row's come after
+            if cx == 0:  # cells nc - 1, then 0, 1
+                rlo[nr] = start[r0 + nc - 1]
+                rhi[nr] = start[r0 + nc]
+                rsx[nr] = -L
+                nr += 1
+                rlo[nr] = start[r0]
+                rhi[nr] = start[r0 + 2]
+                rsx[nr] = 0.0
+                nr += 1
+            elif cx == nc - 1:  # cells nc - 2, nc - 1, then 0
+                rlo[nr] = start[r0 + nc - 2]
+                rhi[nr] = start[r0 + nc]
+                rsx[nr] = 0.0
+                nr += 1
+                rlo[nr] = start[r0]
+                rhi[nr] = start[r0 + 1]
+                rsx[nr] = L
+                nr += 1
+            else:
+                rlo[nr] = start[r0 + cx - 1]
+                rhi[nr] = start[r0 + cx + 2]
+                rsx[nr] = 0.0
+                nr += 1
+            for a in range(start[c], start[c + 1]):
+                xa = xs[a]
+                ya = ys[a]
+                for q in range(-1, nr):
+                    if q < 0:
+                        b0 = a + 1
+                        b1 = own_end
+                        ex = 0.0
+                        ey = 0.0
+                    else:
+                        b0 = rlo[q]
+                        b1 = rhi[q]
+                        ex = rsx[q]
+                        ey = 0.0 if q < own_ranges else sy
+                    for b in range(b0, b1):
+                        dx = (xs[b] - xa) + ex
+                        dy = (ys[b] - ya) + ey
+                        q2 = dx * dx + dy * dy
+                        if q2 <= r2 and q2 != 0.0:
+                            # exp(6 i theta) = ((dx + i dy)/r)^6, the arithmetic of bond_order
+                            p = dx * dx - dy * dy
+                            w = 2.0 * dx * dy
+                            u = p * p - w * w
+                            e = 2.0 * p * w
+                            r6 = q2 * q2 * q2
+                            c6 = (u * p - e * w) / r6
+                            s6 = (u * w + e * p) / r6
+                            sre[a] += c6
+                            sim[a] += s6
+                            sre[b] += c6
+                            sim[b] += s6
+                            snb[a] += 1
+                            snb[b] += 1
+    re = np.zeros(n)
+    im = np.zeros(n)
+    nnb = np.zeros(n, dtype=np.int64)
+    for a in range(n):
+        p = order[a]
+        nnb[p] = snb[a]
+        if snb[a] > 0:
+            re[p] = sre[a] / snb[a]
+            im[p] = sim[a] / snb[a]
+    return re, im, nnb
+
+
+@njit(**JIT)
+def _bond_order_stencil_sweep(x, L, rcut):
+    """:func:`bond_order_sweep` by the half stencil of :func:`_fill_pairs` (any box).
 
     The sweep of :func:`_fill_pairs` (the same cells, the same order of cells, stencil cells and
     particles) adds each bond to the sums of its two disks where the pair list would have listed

@@ -50,7 +50,7 @@ from typing import Any
 
 import numpy as np
 
-from solver.probe_base import Probe, sim_positions, sim_velocities
+from solver.probe_base import Probe, share_sample_data
 from solver.probes_structure import STRUCTURE_DEFAULTS, ClusterProbe, FlowProbe, OrderProbe
 
 PROBE_NAMES = ("energy", "clusters", "rdf", "collision_counts", "snapshot", "velocity", "flow", "order")
@@ -135,13 +135,16 @@ class EnergyProbe(Probe):
             ),
         }
 
+    shares_sample_data = True
+
     def sample(self, sim, k, tau):
         now = (int(sim.collisions), int(sim.elastic_collisions))
         frac = math.nan
         if self._prev is not None and now[0] > self._prev[0]:
             frac = (now[1] - self._prev[1]) / (now[0] - self._prev[0])
         self._prev = now
-        return {"energy": np.float64(sim.energy()), "tc_elastic_fraction": np.float64(frac)}
+        energy = self.sample_data(sim).energy()
+        return {"energy": np.float64(energy), "tc_elastic_fraction": np.float64(frac)}
 
     def get_state(self):
         if self._prev is None:
@@ -252,8 +255,14 @@ class PairCorrelationProbe(Probe):
         counts = pair_counts(x, self._L, self._edges * self._d)
         return counts.astype(np.float64) / self._ideal
 
+    shares_sample_data = True
+
     def sample(self, sim, k, tau):
-        return {"g": self.pair_correlation(sim_positions(sim))}
+        data = self.sample_data(sim)
+        sweep = self.__dict__.get("_rdf_clusters")
+        if sweep is not None:  # the pair counts of the sweep shared with the clusters probe
+            return {"g": sweep.result(data)[0].astype(np.float64) / self._ideal}
+        return {"g": self.pair_correlation(data.positions())}
 
 
 class _IntervalCounts:
@@ -504,10 +513,13 @@ class CollisionCountProbe(Probe):
         self._start_counts = np.asarray(sim.collision_counts, dtype=np.int64).copy()
         self._start_t = float(sim.t)
 
+    shares_sample_data = True
+
     def sample(self, sim, k, tau):
-        counts = np.asarray(sim.collision_counts, dtype=np.int64)
-        # the engine's counters are 32-bit: a difference modulo 2^32 is the count
-        delta = (counts - self._start_counts) % COUNT_TOP
+        counts = self.sample_data(sim).collision_counts()  # read once per sample (also by snapshot)
+        # the engine's counters are 32-bit: a difference modulo 2^32 is the count (for int64, x % 2^32
+        # is x & (2^32 - 1), the same integers without numpy's integer division)
+        delta = (counts - self._start_counts) & (COUNT_TOP - 1)
         window = float(sim.t) - self._start_t
         hist = self.histogram(delta)
         self._start_counts = counts.copy()
@@ -593,15 +605,21 @@ class SnapshotProbe(Probe):
     def variables(self):
         return {}
 
+    shares_sample_data = True
+
     def sample(self, sim, k, tau):
+        return self._sample(sim, self.sample_data(sim), tau)
+
+    def _sample(self, sim, data, tau):
+        """:meth:`sample` with this sample's shared arrays ``data`` (read only when a snapshot is due)."""
         prev_counts, prev_t, prev_tau = self._memory.prev_counts, self._memory.prev_t, self._prev_tau
-        counts = np.asarray(sim.collision_counts, dtype=np.int64)
+        counts = data.collision_counts()
         t = float(sim.t)
         tol = 1.0 + 1e-9
         pending = np.isnan(self._tau)
         due = pending & (self._requested <= tau * tol)
         if np.any(due):
-            pos = _wrapped_positions(sim_positions(sim), self.scene.box_length)
+            pos = _wrapped_positions(data.positions(), self.scene.box_length)
             for i in np.flatnonzero(due):
                 if np.isfinite(self._start_t[i]):
                     c0, t0, tau0 = self._start_counts[i], self._start_t[i], self._start_tau[i]
@@ -853,8 +871,10 @@ class VelocityProbe(Probe):
             return np.full(e.shape, np.nan)
         return e * (e.size / total)
 
+    shares_sample_data = True
+
     def sample(self, sim, k, tau):
-        v = sim_velocities(sim)
+        v = self.sample_data(sim).velocities()
         hist = np.zeros(self._nbin, dtype=np.int64)
         m2, m3, over = self._kernel(v, self._m, 1.0 / self.options["dc"], hist)
         n = v.shape[0]
@@ -942,5 +962,77 @@ def make_probes(
 
         classes = forms_3d(_PROBE_CLASSES)
         check_dimension(names, scene, classes)
-        return [classes[n](scene, resolved[n]) for n in names]
-    return [_PROBE_CLASSES[n](scene, resolved[n]) for n in names]
+        probes = [classes[n](scene, resolved[n]) for n in names]
+    else:
+        probes = [_PROBE_CLASSES[n](scene, resolved[n]) for n in names]
+    share_sample_data(probes)  # positions and velocities read once per sample (solver/probe_base.py)
+    _share_rdf_sweep(probes)
+    return probes
+
+
+class _RdfClusterSweep:
+    """One sweep per sample for the 2D ``rdf`` and ``clusters`` probes of one :func:`make_probes`
+    list (:func:`solver.neighbours.pair_counts_and_cluster_sizes`): the rdf's cell sweep also joins
+    the clusters, whose bonds (within ``(1 + S) d``) are among the distances the rdf computes. The
+    pair counts are the integers of :func:`solver.neighbours.pair_counts` and the cluster sizes
+    those of :func:`solver.neighbours.cluster_sizes` (in another order; the clusters probe's
+    variables do not depend on it), so both probes write the bits they write alone."""
+
+    def __init__(self, L, edges, diam, S):
+        self.L, self.edges, self.diam, self.S = L, edges, diam, S
+
+    def result(self, data):
+        """(pair counts, cluster sizes) of this sample (computed once, kept in ``data``)."""
+        from solver.neighbours import pair_counts_and_cluster_sizes
+
+        return data.shared(
+            self,
+            lambda: pair_counts_and_cluster_sizes(
+                data.wrapped_positions(self.L), self.L, self.edges, self.diam, self.S
+            ),
+        )
+
+
+def _share_rdf_sweep(probes) -> None:
+    """Give a 2D ``rdf`` probe and a ``clusters`` probe of one cutoff one :class:`_RdfClusterSweep`
+    where it can serve both (:func:`solver.neighbours.rdf_sweep_takes_clusters`)."""
+    rdf = [p for p in probes if type(p) is PairCorrelationProbe]
+    clu = [p for p in probes if type(p) is ClusterProbe and len(p._S) == 1]
+    if not (rdf and clu and hasattr(rdf[0], "_sample_cache")):
+        return
+    from solver.neighbours import rdf_sweep_takes_clusters  # (the kernels load only when asked for)
+
+    r, c = rdf[0], clu[0]
+    edges = r._edges * r._d
+    n, L, d_max = r.scene.n_particles, r._L, float(np.max(c._d))
+    if not rdf_sweep_takes_clusters(n, L, float(edges[-1]), d_max, c.cutoff):
+        return
+    r._rdf_clusters = c._rdf_clusters = _RdfClusterSweep(L, edges, c._d, c.cutoff)
+
+
+#: The scene of :func:`warm_up`: large enough (L = 17.7 d) for every probe's main kernel path (the rdf's
+#: row ranges need L >= 12.5 d at r_max = 5 d), small enough to cost nothing but the kernels' loading.
+WARM_UP_PARTICLES = 100
+
+
+def warm_up() -> float:
+    """Load the numba kernels of every 2D probe (from the on-disk cache, compiling them if it is empty)
+    by sampling all of :data:`PROBE_NAMES` on a small scene, twice, so that a run's first sample does
+    not pay it. The runner calls it in each helper process before the first run arrives
+    (``study.runner._warm_up``). Returns the seconds it took. The probes and the simulation made here
+    are thrown away; nothing a later run computes depends on them."""
+    import time
+
+    from solver import Scene, Simulation
+
+    t0 = time.perf_counter()
+    scene = Scene(WARM_UP_PARTICLES, packing_fraction=0.25, restitution=0.8, tc=1e-5, seed=0)
+    probes = make_probes(PROBE_NAMES, scene, {"snapshot": {"taus": [0.0]}, "order": {"taus": [0.0]}})
+    sim = Simulation(scene, bookkeeping=frozenset().union(*(p.bookkeeping for p in probes)))
+    sim.equilibrate(1)
+    for k, tau in enumerate((0.0, 0.01)):
+        if k:
+            sim.advance_to(float(scene.t_of(tau)))
+        for p in probes:
+            p.sample(sim, k, tau)
+    return time.perf_counter() - t0

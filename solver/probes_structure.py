@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from solver.probe_base import Probe, sim_positions, sim_velocities
+from solver.probe_base import Probe
 
 #: taus at which ``flow`` and ``order`` keep per-box / per-particle fields: the snapshot probe's
 #: default taus (solver.probes.PROBE_DEFAULTS["snapshot"]), so that the fields go with its positions.
@@ -270,8 +270,15 @@ class ClusterProbe(Probe):
         n = float(sizes.sum())
         return n / sizes.size, int(sizes.max()), float(np.sum(sizes.astype(np.float64) ** 2) / n)
 
+    shares_sample_data = True
+
     def sample(self, sim, k, tau):
-        all_sizes = self.cluster_sizes_all(sim_positions(sim))
+        data = self.sample_data(sim)
+        sweep = self.__dict__.get("_rdf_clusters")  # the rdf probe's sweep, shared (solver/probes.py)
+        if sweep is not None:
+            all_sizes = [sweep.result(data)[1]]
+        else:
+            all_sizes = self.cluster_sizes_all(data.positions())
         mean, mmax, wmean = self._moments(all_sizes[0])
         # clusters of each size 0 .. N, summed over the bins [e_b, e_b+1) (O(N), no search)
         e = self._edges
@@ -461,12 +468,15 @@ class FlowProbe(Probe):
             ),
         }
 
-    def fields(self, sim):
+    shares_sample_data = True
+
+    def fields(self, sim, data=None):
         """Per-box count, mass, momentum (2) and kinetic energy, (nb, nb) each, indexed [box_y, box_x]."""
         from solver.neighbours import box_sums
 
-        x = _wrapped_positions(sim_positions(sim), self._L)
-        v = sim_velocities(sim)
+        data = self.sample_data(sim) if data is None else data
+        x = data.wrapped_positions(self._L)  # _wrapped_positions of sim_positions
+        v = data.velocities()
         # one pass over the particles (the bits of five numpy.bincount calls)
         return box_sums(x, v, self._m, float(self._b), int(self._nb))
 
@@ -475,17 +485,18 @@ class FlowProbe(Probe):
         return s[: self._smax] / self._modes
 
     def sample(self, sim, k, tau):
-        cnt, mass, jx, jy, ke = self.fields(sim)
+        data = self.sample_data(sim)
+        cnt, mass, jx, jy, ke = self.fields(sim, data)
         K = float(ke.sum())
-        E = float(sim.energy())
+        E = float(data.energy())
         K0 = float(getattr(sim, "K0", 0.0)) or (K / E if E > 0 else math.nan)
         occ = cnt > 0
         with np.errstate(invalid="ignore", divide="ignore"):
             kcg = np.where(occ, 0.5 * (jx * jx + jy * jy) / mass, 0.0)
             noise = np.where(cnt >= 2, (ke - kcg) / (cnt - 1), 0.0)
         flow = float(np.sum(np.where(cnt >= 2, kcg - noise, 0.0))) / K0
-        # Fourier modes
-        fx, fy, fr = np.fft.rfft2(jx), np.fft.rfft2(jy), np.fft.rfft2(cnt.astype(np.float64))
+        # Fourier modes: the three fields in one call (each 2D transform is computed as on its own)
+        fx, fy, fr = np.fft.rfft2(np.stack([jx, jy, cnt.astype(np.float64)]))
         jl = self._cx * fx + self._cy * fy
         jt = self._cx * fy - self._cy * fx
         norm = self._n / (2.0 * self._M * K0)
@@ -518,12 +529,16 @@ class FlowProbe(Probe):
             ux = np.where(occ, jx / mass, 0.0)
             uy = np.where(occ, jy / mass, 0.0)
 
-        def corr(a, axis):  # sum over the other axis of the circular autocorrelation along `axis`
-            f = np.fft.rfft(a, axis=axis)
-            return np.fft.irfft(np.sum(f.real**2 + f.imag**2, axis=1 - axis), n=nb)
-
-        num = corr(uy, 1) + corr(ux, 0)  # u_y along x, u_x along y: the transverse components
-        den = corr(w, 1) + corr(w, 0)
+        # the circular autocorrelations along x (of u_y and w) and along y (of u_x and w), each summed
+        # over the other axis: two transforms of two fields and one inverse of four (the same
+        # one-dimensional transforms and sums as one field at a time)
+        fa = np.fft.rfft(np.stack([uy, w]), axis=2)
+        fb = np.fft.rfft(np.stack([ux, w]), axis=1)
+        pa = np.sum(fa.real**2 + fa.imag**2, axis=1)
+        pb = np.sum(fb.real**2 + fb.imag**2, axis=2)
+        c_uy, c_w_x, c_ux, c_w_y = np.fft.irfft(np.concatenate([pa, pb]), n=nb)
+        num = c_uy + c_ux  # u_y along x, u_x along y: the transverse components
+        den = c_w_x + c_w_y
         half = nb // 2 + 1
         with np.errstate(invalid="ignore", divide="ignore"):
             c = num[:half] / den[:half]
@@ -680,8 +695,10 @@ class OrderProbe(Probe):
         re, im, nnb = neighbours.bond_order_sweep(x, self._L, self._rc)
         return re + 1j * im, nnb
 
+    shares_sample_data = True
+
     def sample(self, sim, k, tau):
-        psi, nnb = self.psi6(sim_positions(sim))
+        psi, nnb = self.psi6(self.sample_data(sim).positions())
         a = np.abs(psi)
         n = a.size
         crystal = (a > self.options["threshold"]) & (nnb >= self.options["min_neighbours"])

@@ -108,6 +108,59 @@ def test_fused_cluster_sweep_finds_the_pair_list_clusters(cooled, poly):
         assert np.array_equal(np.sort(fused), np.sort(nb.ckdtree_cluster_sizes(x, L, diam, S)))
 
 
+@pytest.mark.parametrize("poly", [False, True])
+def test_rdf_sweep_with_clusters_gives_the_pair_counts_and_the_clusters(cooled, poly):
+    """One sweep for the rdf and the clusters of one cutoff: the counts of pair_counts, the cluster
+    sizes of cluster_sizes (as multisets), on a cooled state, dense blobs and a lattice whose
+    distances lie near the cutoff and the bin edges."""
+    scene, sim = cooled
+    d, L = scene.mean_diameter, scene.box_length
+    rng = np.random.default_rng(8)
+    blobs = rng.uniform(0, L, (6, 2))[rng.integers(0, 6, 2000)] + rng.normal(scale=2 * d, size=(2000, 2))
+    blobs = np.concatenate([blobs, rng.uniform(0, L, (1000, 2)), [(0.0, 0.0), (L - 1e-6, L - 1e-6)]])
+    g = np.stack(np.meshgrid(np.arange(30.0), np.arange(30.0)), -1).reshape(-1, 2) * 1.1 * d
+    cases = [
+        (sim.positions, L, d * (0.5 + 0.02 * np.arange(226))),
+        (nb.wrapped(blobs, L), L, d * (0.5 + 0.02 * np.arange(226))),
+        (g, 33.0 * d, d * np.arange(0.5, 5.01, 0.275)),
+    ]
+    for x, box, edges in cases:
+        diam = np.full(x.shape[0], d)
+        if poly:
+            diam = diam * rng.uniform(0.8, 1.0, diam.size)
+        for S in (0.0, 0.1, 0.2):
+            counts, sizes = nb.pair_counts_and_cluster_sizes(x, box, edges, diam, S)
+            assert np.array_equal(counts, nb.pair_counts(x, box, edges))
+            ref = nb.cluster_sizes(x, box, diam, [S])[0]
+            assert sizes.sum() == x.shape[0] and np.array_equal(np.sort(sizes), np.sort(ref))
+
+
+def test_rdf_sweep_with_clusters_declines_a_cutoff_beyond_r_max_or_a_small_box():
+    x = np.random.default_rng(9).uniform(0, 20.0, (400, 2))
+    edges = np.linspace(0.5, 2.0, 31)
+    assert nb.pair_counts_and_cluster_sizes(x, 20.0, edges, np.ones(400), 1.5) is None  # 2.5 > 2.0
+    assert nb.pair_counts_and_cluster_sizes(x, 20.0, edges, np.ones(400), 1.0) is not None  # 2.0 = r_max
+    assert nb.pair_counts_and_cluster_sizes(x, 4.5, edges, np.ones(400), 0.1) is None  # 4 rdf cells a side
+    assert nb.pair_counts_and_cluster_sizes(x[:0], 20.0, edges, np.ones(1), 0.1) is None
+
+
+def test_make_probes_shares_the_rdf_sweep_with_one_cutoff_clusters_in_2d_only():
+    from solver.probes import make_probes
+
+    scene = Scene(1500, packing_fraction=0.25, restitution=0.7, tc=1e-5, seed=3)
+    r, c = make_probes(["rdf", "clusters"], scene)
+    assert r._rdf_clusters is c._rdf_clusters
+    for names, opts in (
+        (["rdf"], {}),
+        (["clusters"], {}),
+        (["rdf", "clusters"], {"clusters": {"S": [0.1, 0.2]}}),  # several cutoffs: their own search
+        (["rdf", "clusters"], {"rdf": {"r_max": 1.06}}),  # the cutoff 1.1 d beyond r_max
+    ):
+        assert not any("_rdf_clusters" in p.__dict__ for p in make_probes(names, scene, opts)), names
+    scene3 = Scene(1500, packing_fraction=0.25, restitution=0.7, tc=1e-5, seed=3, dimension=3)
+    assert not any("_rdf_clusters" in p.__dict__ for p in make_probes(["rdf", "clusters"], scene3))
+
+
 def test_fused_cluster_sweep_in_a_box_of_two_cells_falls_back_to_the_pair_list():
     rng = np.random.default_rng(6)
     L, d = 3.0, 1.0
@@ -142,6 +195,67 @@ def test_box_sums_are_the_bits_of_the_numpy_bincounts(cooled):
 
 def _psi6_reference(x, L, rc):
     return nb.bond_order(*nb.sorted_pairs(x, L, rc), rc)
+
+
+def _flow_fourier_reference(p, cnt, mass, jx, jy, K0):
+    """The flow probe's spectra and vortex length one field at a time (the code before the fields
+    were stacked into one transform call)."""
+    nb_ = p.boxes_per_side
+    fx, fy, fr = np.fft.rfft2(jx), np.fft.rfft2(jy), np.fft.rfft2(cnt.astype(np.float64))
+    jl = p._cx * fx + p._cy * fy
+    jt = p._cx * fy - p._cy * fx
+    norm = p._n / (2.0 * p._M * K0)
+    occ = cnt > 0
+    w = occ.astype(np.float64)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        ux = np.where(occ, jx / mass, 0.0)
+        uy = np.where(occ, jy / mass, 0.0)
+
+    def corr(a, axis):
+        f = np.fft.rfft(a, axis=axis)
+        return np.fft.irfft(np.sum(f.real**2 + f.imag**2, axis=1 - axis), n=nb_)
+
+    num = corr(uy, 1) + corr(ux, 0)
+    den = corr(w, 1) + corr(w, 0)
+    half = nb_ // 2 + 1
+    with np.errstate(invalid="ignore", divide="ignore"):
+        c = num[:half] / den[:half]
+    vortex = math.nan
+    for r in range(1, half):
+        if c[r] <= 0.0:
+            vortex = (r - 1 + c[r - 1] / (c[r - 1] - c[r])) * p._b / p._d
+            break
+    return {
+        "transverse_spectrum": norm * p._shell_mean(jt.real**2 + jt.imag**2),
+        "longitudinal_spectrum": norm * p._shell_mean(jl.real**2 + jl.imag**2),
+        "structure_factor": p._shell_mean(fr.real**2 + fr.imag**2) / p._n,
+        "vortex_length": np.float64(vortex),
+    }
+
+
+@pytest.mark.parametrize("box", [4.0, 3.0, 7.3])  # 24, 32, 13 boxes a side (even and odd)
+def test_flow_fourier_modes_of_the_stacked_fields_are_the_bits_of_one_field_at_a_time(cooled, box):
+    from solver.probes import make_probes
+
+    scene, sim = cooled
+    (p,) = make_probes(["flow"], scene, {"flow": {"box": box}})
+    out = p.sample(sim, 0, 1.0)
+    cnt, mass, jx, jy, _ = p.fields(sim)
+    ref = _flow_fourier_reference(p, cnt, mass, jx, jy, float(sim.K0))
+    for key, val in ref.items():
+        assert np.array_equal(bits(np.asarray(out[key])), bits(np.asarray(val))), key
+    # random fields, of any scale, with empty boxes
+    rng = np.random.default_rng(11)
+    for _ in range(20):
+        shape = (p.boxes_per_side,) * 2
+        cnt = rng.integers(0, 4, shape)
+        mass = cnt * 1.0
+        jx, jy = rng.normal(size=(2, *shape)) * 10.0 ** rng.uniform(-8, 2) * (cnt > 0)
+        ref = _flow_fourier_reference(p, cnt, mass, jx, jy, 1.0)
+        fx, fy, fr = np.fft.rfft2(np.stack([jx, jy, cnt.astype(np.float64)]))
+        assert np.array_equal(bits(fr), bits(np.fft.rfft2(cnt.astype(np.float64))))
+        got = p._vortex_length(cnt > 0, mass, jx, jy)
+        assert np.array_equal(bits(np.float64(got)), bits(ref["vortex_length"]))
 
 
 def test_bond_order_sweep_is_the_pair_list_psi6_bit_for_bit(cooled):
