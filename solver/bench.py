@@ -1,6 +1,8 @@
 """Engine benchmark: ``python -m solver.bench --n 10000 --packing-fraction 0.25 --collisions 2000000 --json``.
 
-``--dimension 3`` benchmarks hard spheres (packing fraction = volume fraction) with the same loop.
+``--dimension 3`` benchmarks hard spheres (packing fraction = volume fraction) with the same loop;
+``--neighbour-list on|off`` chooses the 3D loop with neighbour lists or the cell loop (default: the
+Simulation's), ``--skin`` the lists' skin. With lists, ``crossings_per_collision`` counts shell leaves.
 
 Set-up (initial state), the first call of the event loop (numba compile, or loading it from the
 on-disk cache) and the timed event loop are reported apart. The event rate counts pair collisions per
@@ -35,6 +37,8 @@ def run(
     repeat: int = 1,
     row_order: str = "morton",
     dimension: int = 2,
+    neighbour_list: bool | None = None,
+    skin: float | None = None,
 ) -> dict:
     """Run the benchmark and return the record (see module docstring).
 
@@ -50,7 +54,13 @@ def run(
     scene = Scene(
         n_particles=n, packing_fraction=packing_fraction, restitution=restitution, tc=tc, seed=seed, **kw
     )
-    sim = Simulation(scene, bookkeeping=frozenset(bookkeeping), cell_factor=cell_factor)
+    sim = Simulation(
+        scene,
+        bookkeeping=frozenset(bookkeeping),
+        cell_factor=cell_factor,
+        neighbour_list=neighbour_list,
+        skin=skin,
+    )
     if row_order == "random":
         sim._sort_and_rebuild(order=np.random.default_rng(seed).permutation(n))
     setup_s = time.perf_counter() - t
@@ -79,6 +89,9 @@ def run(
         restitution=restitution,
         tc=tc,
         cell_factor=sim.cell_factor,
+        neighbour_list=sim.neighbour_list,
+        skin=sim.skin if sim.neighbour_list else None,
+        list_capacity=int(sim.nbr.shape[1]) if sim.neighbour_list else None,
         bookkeeping=sorted(bookkeeping),
         collisions=int(done // max(1, repeat)),
         repeat=max(1, repeat),
@@ -102,7 +115,8 @@ def run(
 
 
 def sim_state_bytes(sim) -> int:
-    """Bytes held by the engine's state arrays (the checkpointed ones and the event tree)."""
+    """Bytes held by the engine's state arrays (the checkpointed ones, with the neighbour lists and
+    shell centres if any, and the event tree)."""
     return int(sum(getattr(sim, k).nbytes for k in sim._ARRAYS + ("tk", "ti")))
 
 
@@ -118,6 +132,13 @@ def main(argv=None) -> int:
     p.add_argument(
         "--cell-factor", type=float, default=None, help="cell side / largest diameter (default: auto)"
     )
+    p.add_argument(
+        "--neighbour-list",
+        choices=("on", "off"),
+        default=None,
+        help="3D: neighbour lists with a shell (on) or cells (off); default: the Simulation's",
+    )
+    p.add_argument("--skin", type=float, default=None, help="neighbour-list skin in largest diameters")
     p.add_argument("--bookkeeping", default="", help="comma-separated: counts,last_collision,virial")
     p.add_argument("--repeat", type=int, default=1, help="timed repetitions (median wall time)")
     p.add_argument(
@@ -144,6 +165,8 @@ def main(argv=None) -> int:
             a.repeat,
             a.row_order,
             a.dimension,
+            None if a.neighbour_list is None else a.neighbour_list == "on",
+            a.skin,
         )
     except ValueError as e:
         print(f"solver.bench: {e}", file=sys.stderr)

@@ -108,6 +108,8 @@ N_PROF = 10
 
 # Return codes of advance
 DONE, NEED_SYNC, COLLAPSE, MAX_EVENTS = 0, 1, 2, 3
+#: ... of the neighbour-list loop: a list is full (the event is not done: grow the capacity, call again)
+LIST_FULL = 4
 
 #: A collision is counted as 'rapid' for collapse detection when the particle's previous event is less
 #: than this many reference times ago (the reference time is passed in, usually d / vbar0).
@@ -858,6 +860,304 @@ def min_pair_gap3(P, I, nc, w, L, head):
     return gap
 
 
+# ----------------------------------------------------------------------------------------------
+# 3D neighbour lists with a shell (make_advance(..., neighbour_list=True))
+# ----------------------------------------------------------------------------------------------
+#: In the neighbour-list loop column XK of I holds the number of list members (no cell crossings).
+NN = XK
+#: Relative margin of the list distance over the shell diameter: covers the rounding of the
+#: shell-leave time (a sphere is found up to ~1e-16 L outside its shell), far below the skin.
+LIST_MARGIN = 1e-6
+
+
+@njit(**JIT)
+def predict_nl(P, Q, I, i, t, nbr, ctr, L, rs):
+    """Earliest event of sphere i after time t in the neighbour-list loop: leaving its shell, or a
+    contact with a member of its neighbour list (``nbr[i, :I[i, NN]]``).
+
+    Shell (Donev, Torquato & Stillinger, J. Comput. Phys. 202 (2005) 737, "bounding neighbourhoods";
+    Smallenburg, Eur. Phys. J. E 45 (2022) 22): sphere i stays within ``rs`` (half the skin) of its
+    shell centre ``c_i = ctr[i]``; the shell-leave time is the root s > 0 of
+    ``|x_i + v_i s - c_i| = rs``, ``s = (-b + sqrt(b^2 - v^2 (e^2 - rs^2))) / v^2`` with
+    ``e = x_i - c_i``, ``b = e.v`` (written without cancellation for b > 0). Two spheres can touch
+    while both are inside their shells only if ``|c_i - c_k| <= r_i + r_k + 2 rs``: the list holds
+    those (:func:`rebuild_nl`), so the contact times (:func:`predict3`'s formula) are needed only for
+    them. Images: the nearest (every listed pair is closer than L / 2: :func:`nl_geometry`).
+    """
+    dtl = t - P[i, TL]
+    xi = P[i, X] + P[i, VX] * dtl
+    yi = P[i, Y] + P[i, VY] * dtl
+    zi = P[i, Z] + P[i, VZ] * dtl
+    vxi = P[i, VX]
+    vyi = P[i, VY]
+    vzi = P[i, VZ]
+    # --- shell leave
+    ex = xi - ctr[i, 0]
+    ey = yi - ctr[i, 1]
+    ez = zi - ctr[i, 2]
+    v2 = vxi * vxi + vyi * vyi + vzi * vzi
+    ts = math.inf
+    if v2 > 0.0:
+        b = ex * vxi + ey * vyi + ez * vzi
+        c = ex * ex + ey * ey + ez * ez - rs * rs
+        if c >= 0.0:
+            ts = 0.0  # on or outside the shell (rounding): leave now
+        else:
+            disc = math.sqrt(b * b - v2 * c)
+            if b > 0.0:
+                ts = -c / (b + disc)
+            else:
+                ts = (disc - b) / v2
+    Q[i, XT] = t + ts
+    # --- collisions with the list members
+    Q[i, CT] = math.inf
+    I[i, CP] = -1
+    I[i, CPC] = 0
+    hl = 0.5 * L
+    ri = P[i, RAD]
+    best = math.inf
+    bp = -1
+    bpc = 0
+    for q in range(I[i, NN]):
+        k = nbr[i, q]
+        dtk = t - P[k, TL]
+        dx = P[k, X] + P[k, VX] * dtk - xi
+        dy = P[k, Y] + P[k, VY] * dtk - yi
+        dz = P[k, Z] + P[k, VZ] * dtk - zi
+        if dx > hl:
+            dx -= L
+        elif dx < -hl:
+            dx += L
+        if dy > hl:
+            dy -= L
+        elif dy < -hl:
+            dy += L
+        if dz > hl:
+            dz -= L
+        elif dz < -hl:
+            dz += L
+        dvx = P[k, VX] - vxi
+        dvy = P[k, VY] - vyi
+        dvz = P[k, VZ] - vzi
+        b = dx * dvx + dy * dvy + dz * dvz
+        if b < 0.0:
+            sig = ri + P[k, RAD]
+            dist = dx * dx + dy * dy + dz * dz - sig * sig
+            if dist < -2.0 * b * best:
+                w2 = dvx * dvx + dvy * dvy + dvz * dvz
+                disc = b * b - w2 * dist
+                if disc > 0.0:
+                    if dist <= 0.0:
+                        s = 0.0  # overlapping by rounding and approaching: collide now
+                    else:
+                        s = dist / (-b + math.sqrt(disc))
+                    if s < best:
+                        best = s
+                        bp = k
+                        bpc = I[k, CC]
+    if bp >= 0:
+        Q[i, CT] = t + best
+        I[i, CP] = bp
+        I[i, CPC] = bpc
+    return min(Q[i, CT], Q[i, XT])
+
+
+@njit(**JIT)
+def centre_cell(ctr, i, nc, w):
+    """Cell ``(cz nc + cy) nc + cx`` of sphere i's shell centre."""
+    cx = min(int(ctr[i, 0] / w), nc - 1)
+    cy = min(int(ctr[i, 1] / w), nc - 1)
+    cz = min(int(ctr[i, 2] / w), nc - 1)
+    return (cz * nc + cy) * nc + cx
+
+
+@njit(**JIT)
+def nl_scan(P, I, i, nbr, ctr, head, nc, w, L, dl, mode):
+    """The spheres k != i whose shell centre is within ``r_i + r_k + dl`` of i's (nearest image; the
+    27 centre cells around i's, or every cell once when nc < 3), in the order of the cells.
+
+    ``mode`` 0: count them; 1: append them to i's list (the full build, which fills each list alone:
+    the test is symmetric); 2: append them to i's list and i to theirs (a rebuild of one list).
+    Returns the count, or -1 with nothing added if a list would exceed the capacity ``nbr.shape[1]``.
+    """
+    cap = nbr.shape[1]
+    hl = 0.5 * L
+    cx = np.float64(ctr[i, 0])  # differences in float64: exact for float32 centres
+    cy = np.float64(ctr[i, 1])
+    cz = np.float64(ctr[i, 2])
+    ri = P[i, RAD]
+    c = I[i, CELL]
+    kx = c % nc
+    ky = (c // nc) % nc
+    kz = c // (nc * nc)
+    lo = -1
+    hi = 2
+    if nc < 3:  # every cell once
+        lo = 0
+        hi = nc
+        kx = ky = kz = 0
+    m = 0
+    for oz in range(lo, hi):
+        mz = kz + oz
+        if mz < 0:
+            mz += nc
+        elif mz >= nc:
+            mz -= nc
+        for oy in range(lo, hi):
+            my = ky + oy
+            if my < 0:
+                my += nc
+            elif my >= nc:
+                my -= nc
+            row = (mz * nc + my) * nc
+            for ox in range(lo, hi):
+                mx = kx + ox
+                if mx < 0:
+                    mx += nc
+                elif mx >= nc:
+                    mx -= nc
+                k = head[row + mx]
+                while k >= 0:
+                    if k != i:
+                        dx = ctr[k, 0] - cx
+                        dy = ctr[k, 1] - cy
+                        dz = ctr[k, 2] - cz
+                        if dx > hl:
+                            dx -= L
+                        elif dx < -hl:
+                            dx += L
+                        if dy > hl:
+                            dy -= L
+                        elif dy < -hl:
+                            dy += L
+                        if dz > hl:
+                            dz -= L
+                        elif dz < -hl:
+                            dz += L
+                        s = ri + P[k, RAD] + dl
+                        if dx * dx + dy * dy + dz * dz < s * s:
+                            if mode > 0:
+                                if m >= cap or (mode == 2 and I[k, NN] >= cap):
+                                    if mode == 2:  # undo: i is the last member of each list it joined
+                                        for q in range(m):
+                                            I[nbr[i, q], NN] -= 1
+                                    I[i, NN] = 0
+                                    return -1
+                                nbr[i, m] = k
+                                I[i, NN] = m + 1
+                                if mode == 2:
+                                    nbr[k, I[k, NN]] = i
+                                    I[k, NN] += 1
+                            m += 1
+                    k = I[k, NXT]
+    return m
+
+
+@njit(**JIT)
+def rebuild_nl(P, I, i, nbr, ctr, head, nc, w, L, dl):
+    """Shell leave of sphere i (at the event time): its position is wrapped into [0, L) and becomes
+    its new shell centre (stored as float32: the centre only needs to be the same number wherever it
+    is used), i leaves its old neighbours' lists and gets a new list from the cells of the shell
+    centres, joining its members' lists (the lists stay symmetric). Returns False if a list would
+    exceed its capacity: i then has an empty list and is in no list, and the event is replayed after
+    the capacity has grown.
+    """
+    for col in (X, Y, Z):
+        x = P[i, col]
+        if x < 0.0:
+            x += L
+        if x >= L:
+            x -= L
+        P[i, col] = x
+    for q in range(I[i, NN]):
+        j = nbr[i, q]
+        m = I[j, NN] - 1
+        for p in range(m + 1):
+            if nbr[j, p] == i:
+                nbr[j, p] = nbr[j, m]
+                break
+        I[j, NN] = m
+    I[i, NN] = 0
+    ctr[i, 0] = P[i, X]
+    ctr[i, 1] = P[i, Y]
+    ctr[i, 2] = P[i, Z]
+    c = centre_cell(ctr, i, nc, w)
+    if c != I[i, CELL]:
+        cell_remove(head, I, i)
+        cell_insert(head, I, i, c)
+    return nl_scan(P, I, i, nbr, ctr, head, nc, w, L, dl, 2) >= 0
+
+
+@njit(**JIT)
+def build_nl(P, I, nbr, ctr, head, nc, w, L, dl):
+    """All shell centres (the positions, which must lie in [0, L)), their cells and every list from
+    scratch. Returns -1, or, if a list would exceed the capacity ``nbr.shape[1]``, the longest list
+    (nothing is built then: grow ``nbr`` and call again)."""
+    n = P.shape[0]
+    head[:] = -1
+    for i in range(n):
+        ctr[i, 0] = P[i, X]
+        ctr[i, 1] = P[i, Y]
+        ctr[i, 2] = P[i, Z]
+    for i in range(n - 1, -1, -1):
+        cell_insert(head, I, i, centre_cell(ctr, i, nc, w))
+    longest = 0
+    for i in range(n):
+        I[i, NN] = 0
+        longest = max(longest, nl_scan(P, I, i, nbr, ctr, head, nc, w, L, dl, 0))
+    if longest > nbr.shape[1]:
+        return longest
+    for i in range(n):
+        nl_scan(P, I, i, nbr, ctr, head, nc, w, L, dl, 1)
+    return -1
+
+
+@njit(**JIT)
+def predict_all_nl(P, Q, I, t, nbr, ctr, L, rs, tk, ti, off, rank=None):
+    """:func:`predict_all` of the neighbour-list loop (:func:`predict_nl`)."""
+    key = np.empty(P.shape[0])
+    for i in range(P.shape[0]):
+        key[i] = predict_nl(P, Q, I, i, t, nbr, ctr, L, rs)
+    tree_build(tk, ti, off, key, rank)
+
+
+@njit(**JIT)
+def min_pair_gap_nl(P, I, nbr, L):
+    """:func:`min_pair_gap3` over the neighbour lists (every pair closer than the skin is listed)."""
+    gap = math.inf
+    for i in range(P.shape[0]):
+        for q in range(I[i, NN]):
+            k = nbr[i, q]
+            dx = P[k, X] - P[i, X]
+            dy = P[k, Y] - P[i, Y]
+            dz = P[k, Z] - P[i, Z]
+            dx -= L * math.floor(dx / L + 0.5)
+            dy -= L * math.floor(dy / L + 0.5)
+            dz -= L * math.floor(dz / L + 0.5)
+            g = math.sqrt(dx * dx + dy * dy + dz * dz) - (P[i, RAD] + P[k, RAD])
+            if g < gap:
+                gap = g
+    return gap
+
+
+def nl_geometry(L: float, dmax: float, skin: float) -> tuple[float, int, float]:
+    """``(delta, nc, w)`` of the neighbour lists: the skin delta = skin * dmax (the shell radius is
+    delta / 2), reduced to 0.9 (L / 2 - dmax) in boxes where listed pairs would not all be closer
+    than L / 2 (the nearest image is then the touching one); the centre cells of side
+    ``w >= dmax + delta (1 + LIST_MARGIN)`` (the list distance), nc of them a side."""
+    if not (skin > 0.0 and math.isfinite(skin)):
+        raise ValueError(f"neighbour-list skin = {skin!r} is invalid: allowed a finite number > 0")
+    delta = min(skin * dmax, 0.9 * (0.5 * L - dmax))
+    if delta < 1e-3 * dmax:
+        raise ValueError(
+            f"the box ({L / dmax:.4g} largest diameters) is too small for neighbour lists: allowed a box "
+            "of more than 2.002 largest diameters, or neighbour_list=False"
+        )
+    cut = (dmax + delta * (1.0 + LIST_MARGIN)) * (1.0 + 1e-12)
+    nc = max(1, int(L / cut))
+    return delta, nc, L / nc
+
+
 #: Smallest N for which the event loop prefetches upcoming events (below it the state sits in the
 #: L2 cache and the prefetches only cost: 0.94x at N = 1e4, 1.0x at 3e4, 1.08x at 1e5, 1.17x at
 #: 1e6; interleaved A/B medians as ``benchmarks/bench_ab.py`` measures them, 2026-12-13).
@@ -910,6 +1210,7 @@ def make_advance(
     lookahead: bool = False,
     profile: bool = False,
     dimension: int = 2,
+    neighbour_list: bool = False,
 ):
     """Build the event loop for one set of compile-time flags (memoised: a new closure is a new compile).
 
@@ -929,9 +1230,18 @@ def make_advance(
     dimension : 2 (disks) or 3 (spheres: rows of NCOL3 columns, 3D cells). The loop is the same; the
         geometry kernels it calls are the 2D ones or their 3D siblings (:func:`predict3`,
         :func:`move_to3`, :func:`collide3`, :func:`cross3`), fixed at compile time.
+    neighbour_list : (3D only) predict collisions against neighbour lists with a shell instead of the
+        27 cells (:func:`predict_nl`); a shell leave (:func:`rebuild_nl`, counted as a crossing)
+        replaces the cell crossings. The loop then takes four more arguments: the lists ``nbr``
+        (N, capacity) int32, the shell centres ``ctr`` (N, 3) float32, the shell radius ``rs`` and
+        the list distance ``dl`` (:func:`nl_geometry`), and ``nc, w, head`` are the centres' cells.
+        It returns LIST_FULL when a list would exceed its capacity (nothing of that event is done).
     """
     if dimension not in (2, 3):
         raise ValueError(f"make_advance: dimension = {dimension!r} is invalid: allowed 2 or 3")
+    if neighbour_list and dimension != 3:
+        raise ValueError("make_advance: neighbour_list=True is implemented for dimension = 3 only")
+    nlist = bool(neighbour_list)
     keep_last = use_tc or track_last
     # only plain values in the closure: numba's on-disk cache keys a closure by its variables, and a
     # jitted function among them (a dispatcher) would make every process compile the loop again
@@ -961,6 +1271,10 @@ def make_advance(
         t_ref,
         prof,
         rank,
+        nbr=None,
+        ctr=None,
+        rs=0.0,
+        dl=0.0,
     ):
         n_ev = 0
         status = DONE
@@ -991,7 +1305,9 @@ def make_advance(
                     stats[S_INVALID] += 1
                     if profile:
                         c1 = cycles()
-                    if dim3:
+                    if nlist:
+                        ev = predict_nl(P, Q, I, i, t, nbr, ctr, L, rs)
+                    elif dim3:
                         ev = predict3(P, Q, I, i, t, FULL, nc, w, L, head)
                     else:
                         ev = predict(P, Q, I, i, t, FULL, nc, w, L, head)
@@ -1042,7 +1358,9 @@ def make_advance(
                 stats[S_COLL] += 1
                 if profile:
                     c1 = cycles()
-                if dim3:
+                if nlist:
+                    ev = predict_nl(P, Q, I, i, t, nbr, ctr, L, rs)
+                elif dim3:
                     ev = predict3(P, Q, I, i, t, FULL, nc, w, L, head)
                 else:
                     ev = predict(P, Q, I, i, t, FULL, nc, w, L, head)
@@ -1053,7 +1371,9 @@ def make_advance(
                     prefetch_event(P, Q, I, tk, off, w_up)
                 if profile:
                     c3 = cycles()
-                if dim3:
+                if nlist:
+                    ev = predict_nl(P, Q, I, j, t, nbr, ctr, L, rs)
+                elif dim3:
                     ev = predict3(P, Q, I, j, t, FULL, nc, w, L, head)
                 else:
                     ev = predict(P, Q, I, j, t, FULL, nc, w, L, head)
@@ -1081,6 +1401,33 @@ def make_advance(
                     else:
                         streak[i] = 0
                         streak[j] = 0
+            elif nlist:  # shell leave: a new neighbour list
+                if Q[i, XT] == math.inf:  # at rest and alone: never reached for finite t
+                    status = DONE
+                    break
+                move_to3(P, i, t)
+                if not rebuild_nl(P, I, i, nbr, ctr, head, nc, w, L, dl):
+                    n_ev -= 1  # not done: replayed once the lists have grown
+                    stats[S_SINCE_SYNC] -= 1
+                    status = LIST_FULL
+                    break
+                stats[S_CROSS] += 1
+                if profile:
+                    c1 = cycles()
+                ev = predict_nl(P, Q, I, i, t, nbr, ctr, L, rs)
+                if profile:
+                    c2 = cycles()
+                w_up = tree_update(tk, ti, off, i, ev, la_up, rank)
+                if lookahead:
+                    prefetch_event(P, Q, I, tk, off, w_up)
+                if profile:
+                    c3 = cycles()
+                    prof[PR_T_CROSS] += c3 - c0
+                    prof[PR_N_CROSS] += 1
+                    prof[PR_T_PRED] += c2 - c1
+                    prof[PR_N_PRED] += 1
+                    prof[PR_T_TREE] += c3 - c2
+                    prof[PR_N_TREE] += 1
             else:
                 kind = I[i, XK]
                 if kind == NO_EVENT:  # at rest and alone: never reached for finite t

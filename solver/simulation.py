@@ -43,6 +43,10 @@ RESORT_MIN_N = 30_000
 #: rows are re-sorted the event tree breaks ties by rank, which cost 0.88-0.91x at N = 99856, r = 0.9,
 #: tau = 1 and 100 (60 collisions per particle), where the order of the start has not decayed yet.
 RESORT_AFTER = 150
+#: Neighbour lists with a shell by default in 3D (Simulation(neighbour_list=None)); 2D runs on cells.
+NEIGHBOUR_LIST_3D = False
+#: Default skin of the neighbour lists, in largest diameters.
+DEFAULT_SKIN = 0.3
 #: Version of the checkpoint layout written; READABLE_VERSIONS are read (version 1 also stored the
 #: event heap, which version 2 rebuilds from the event times instead).
 CHECKPOINT_VERSION = 2
@@ -69,9 +73,26 @@ class Simulation:
         ``max(1, 0.625 / sqrt(nu))`` (1.25 at nu = 0.25, about 2.8 at nu = 0.05: fewer cell crossings
         in dilute gases; measured with ``python -m solver.bench --cell-factor``); in 3D
         :func:`default_cell_factor_3d` (1 at nu >= 0.25).
+    neighbour_list : bool or None
+        3D only: predict collisions against neighbour lists with a shell (:func:`solver.engine.predict_nl`)
+        instead of the 27 neighbour cells; the same collisions within floating point, a speed choice.
+        None: NEIGHBOUR_LIST_3D in 3D, False in 2D (True in 2D is refused). ``cell_factor`` is then
+        not used: the cells index the shell centres and have the side of the list distance.
+    skin : float or None
+        Skin of the neighbour lists in largest diameters (list distance ``r_i + r_k + skin dmax``,
+        shell radius ``skin dmax / 2``); None: DEFAULT_SKIN. Reduced in boxes of fewer than
+        ``2 (1 + skin)`` diameters (:func:`solver.engine.nl_geometry`).
     """
 
-    def __init__(self, scene: Scene, bookkeeping=frozenset(), cell_factor: float | None = None, _state=None):
+    def __init__(
+        self,
+        scene: Scene,
+        bookkeeping=frozenset(),
+        cell_factor: float | None = None,
+        neighbour_list: bool | None = None,
+        skin: float | None = None,
+        _state=None,
+    ):
         if not isinstance(scene, Scene):
             raise TypeError(f"Simulation needs a solver.Scene, got {type(scene).__name__}")
         bk = frozenset(bookkeeping)
@@ -108,6 +129,23 @@ class Simulation:
                 "(use a larger cell_factor)"
             )
         self.w = L / self.nc
+        if neighbour_list is None:
+            neighbour_list = NEIGHBOUR_LIST_3D if dim == 3 else False
+        if not isinstance(neighbour_list, (bool, np.bool_)):
+            raise ValueError(f"neighbour_list = {neighbour_list!r} is invalid: allowed True, False or None")
+        if neighbour_list and dim != 3:
+            raise ValueError("neighbour_list=True is implemented for dimension = 3 only (2D runs on cells)")
+        #: neighbour lists with a shell (3D): speed only
+        self.neighbour_list = bool(neighbour_list)
+        self.skin = DEFAULT_SKIN if skin is None else skin
+        if self.neighbour_list:
+            delta, self.nc, self.w = E.nl_geometry(L, dmax, self.skin)
+            self.skin = float(self.skin)
+            self._rs = 0.5 * delta  # shell radius
+            self._dl = delta * (1.0 + E.LIST_MARGIN)  # list distance beyond r_i + r_k
+            self._ARRAYS = Simulation._ARRAYS + ("nbr", "ctr")
+            mean = 8.0 * scene.packing_fraction * (1.0 + delta / dmax) ** 3  # listed per sphere (d = dmax)
+            self._capacity0 = int(math.ceil(1.5 * mean)) + 6
         self._t_ref = scene.mean_diameter / scene.vbar0
         self.r = scene.restitution
         self.tc = scene.tc
@@ -162,6 +200,9 @@ class Simulation:
         self.head = np.empty(self.nc**self.dimension, dtype=E.INDEX)  # first particle of each cell
         self.Q = np.empty((n, E.NQ))  # collision-candidate and cell-crossing times
         self.I = np.zeros((n, E.NI), dtype=E.INDEX)  # events, cell lists, collision counters
+        if self.neighbour_list:
+            self.nbr = np.zeros((n, self._capacity0), dtype=E.INDEX)  # neighbour lists (length: I[:, NN])
+            self.ctr = np.zeros((n, 3), dtype=np.float32)  # shell centres
         self._allocate_tree()
 
     def _allocate_tree(self):
@@ -212,6 +253,9 @@ class Simulation:
         self.I = np.ascontiguousarray(self.I[order])
         self.ccount0 = self.ccount0[order]
         self.streak = self.streak[order]
+        if self.neighbour_list:  # rebuilt below
+            self.nbr = np.ascontiguousarray(self.nbr[order])
+            self.ctr = np.ascontiguousarray(self.ctr[order])
         self.rank = np.arange(self.scene.n_particles, dtype=E.INDEX)  # the rows' order from here on
         self._ranked = False  # rank == row: the kernels break ties by row, without the rank lookups
         self._rebuild()
@@ -236,6 +280,9 @@ class Simulation:
             v[named] = inv[v[named]]
         named = self.head >= 0
         self.head[named] = inv[self.head[named]]
+        if self.neighbour_list:  # list members are rows too (entries past a list's length: any row)
+            self.nbr = np.ascontiguousarray(inv[self.nbr[order]])
+            self.ctr = np.ascontiguousarray(self.ctr[order])
         self.I = np.ascontiguousarray(I)
         self.P = np.ascontiguousarray(self.P[order])
         self.Q = np.ascontiguousarray(self.Q[order])
@@ -264,7 +311,31 @@ class Simulation:
         return self.rank if self._ranked else None
 
     def _rebuild(self):
-        """Cells and all events from scratch (every particle at the current time)."""
+        """Cells and all events from scratch (every particle at the current time); with neighbour
+        lists, all lists (shell centres: the current positions, in [0, L))."""
+        if self.neighbour_list:
+            while True:
+                need = E.build_nl(
+                    self.P, self.I, self.nbr, self.ctr, self.head, self.nc, self.w, self.L, self._dl
+                )
+                if need < 0:
+                    break
+                self._grow_lists(need)
+            E.predict_all_nl(
+                self.P,
+                self.Q,
+                self.I,
+                0.0,
+                self.nbr,
+                self.ctr,
+                self.L,
+                self._rs,
+                self.tk,
+                self.ti,
+                self.toff,
+                self._rank_arg,
+            )
+            return
         E.build_cells(self.P, self.I, self.nc, self.w, self.head)
         E.predict_all(
             self.P,
@@ -281,6 +352,15 @@ class Simulation:
             self._rank_arg,
         )
 
+    def _grow_lists(self, need=0):
+        """Widen the neighbour lists' capacity (by a quarter, at least 4, to at least ``need``); the
+        lists are kept."""
+        n, cap = self.nbr.shape
+        new = max(need, cap + max(4, cap // 4))
+        nbr = np.zeros((n, new), dtype=E.INDEX)
+        nbr[:, :cap] = self.nbr
+        self.nbr = nbr
+
     # ---- running ------------------------------------------------------------------------
     def _kernel(self, r, tc):
         use_tc = bool(tc > 0.0 and r < 1.0)
@@ -291,7 +371,14 @@ class Simulation:
         detect = bool(r < 1.0)
         if self.dimension == 3:
             return E.make_advance(
-                use_tc, track_last, track_virial, detect, self.lookahead > 0, self._profile, dimension=3
+                use_tc,
+                track_last,
+                track_virial,
+                detect,
+                self.lookahead > 0,
+                self._profile,
+                dimension=3,
+                neighbour_list=self.neighbour_list,
             )
         return E.make_advance(use_tc, track_last, track_virial, detect, self.lookahead > 0, self._profile)
 
@@ -313,7 +400,7 @@ class Simulation:
                 if left <= 0:
                     break
                 max_events = max(left, 1)  # an event makes at most one collision
-            status, n_ev = kernel(
+            args = (
                 self.P,
                 self.Q,
                 self.I,
@@ -337,6 +424,13 @@ class Simulation:
                 self.prof,
                 self._rank_arg,
             )
+            if self.neighbour_list:
+                status, n_ev = kernel(*args, self.nbr, self.ctr, self._rs, self._dl)
+                if status == E.LIST_FULL:  # nothing of the event done: more room, then on
+                    self._grow_lists()
+                    continue
+            else:
+                status, n_ev = kernel(*args)
             if status == E.DONE:
                 E.synchronise(self.P, self.Q, t_rel, self.tk, self.ti, self.toff, self._rank_arg)
                 self.t0 = t_stop_abs
@@ -451,7 +545,10 @@ class Simulation:
             self.P[rows, E.Z] = pos[:, 2] % self.L
             self.P[rows, E.VZ] = vel[:, 2]
         self.P[:, E.TL] = 0.0
-        E.build_cells(self.P, self.I, self.nc, self.w, self.head)
+        if self.neighbour_list:
+            self._rebuild()  # the lists, which the overlap check uses
+        else:
+            E.build_cells(self.P, self.I, self.nc, self.w, self.head)
         gap = float(self._min_pair_gap())
         if gap < -1e-12 * self.scene.diameter:
             raise ValueError(f"set_state: positions overlap by {-gap / self.scene.diameter:.3g} diameters")
@@ -574,6 +671,8 @@ class Simulation:
         return np.array([np.sum(P[:, E.VX] / P[:, E.IMASS]), np.sum(P[:, E.VY] / P[:, E.IMASS])])
 
     def _min_pair_gap(self) -> float:
+        if self.neighbour_list:
+            return E.min_pair_gap_nl(self.P, self.I, self.nbr, self.L)
         if self.dimension == 3:
             return E.min_pair_gap3(self.P, self.I, self.nc, self.w, self.L, self.head)
         return E.min_pair_gap(self.P, self.I, self.nc, self.w, self.L, self.head)
@@ -601,6 +700,8 @@ class Simulation:
             f.attrs["scene"] = self.scene.to_json()
             f.attrs["bookkeeping"] = json.dumps(sorted(self.bookkeeping))
             f.attrs["cell_factor"] = self.cell_factor
+            f.attrs["neighbour_list"] = int(self.neighbour_list)
+            f.attrs["skin"] = self.skin
             f.attrs["t0"] = self.t0
             f.attrs["K0"] = self.K0
             f.attrs["equilibrated"] = self.equilibrated
@@ -636,12 +737,25 @@ class Simulation:
             extra = {k: f["extra"][k][()] for k in f["extra"]}
             bk = frozenset(json.loads(f.attrs["bookkeeping"]))
             cf = float(f.attrs["cell_factor"])
-        sim = cls(scene, bookkeeping=bk, cell_factor=cf, _state=state)
+            # written before neighbour lists existed: cells
+            nl = bool(f.attrs.get("neighbour_list", 0))
+            skin = float(f.attrs["skin"]) if "skin" in f.attrs else None
+            if nl:
+                state.update(nbr=f["nbr"][()], ctr=f["ctr"][()])
+        sim = cls(scene, bookkeeping=bk, cell_factor=cf, neighbour_list=nl, skin=skin, _state=state)
         sim.checkpoint_extra = extra
         return sim
 
     #: dtypes of the index arrays (checkpoints written with int64 indices are read too)
-    _DTYPES = {"I": E.INDEX, "head": E.INDEX, "ccount0": E.INDEX, "streak": np.int32, "rank": E.INDEX}
+    _DTYPES = {
+        "I": E.INDEX,
+        "head": E.INDEX,
+        "ccount0": E.INDEX,
+        "streak": np.int32,
+        "rank": E.INDEX,
+        "nbr": E.INDEX,
+        "ctr": np.float32,
+    }
 
     def _restore(self, state):
         for k in self._ARRAYS:
@@ -657,6 +771,15 @@ class Simulation:
                 f"checkpoint state of shape P {self.P.shape}, head {self.head.shape} does not fit its "
                 f"scene (dimension {self.dimension}, n_particles {self.scene.n_particles}, "
                 f"{self.nc}^{self.dimension} cells)"
+            )
+        if self.neighbour_list and (
+            self.nbr.ndim != 2
+            or self.nbr.shape[0] != self.scene.n_particles
+            or self.ctr.shape != (self.scene.n_particles, 3)
+        ):
+            raise ValueError(
+                f"checkpoint neighbour lists of shape {self.nbr.shape}, centres {self.ctr.shape} do not "
+                f"fit its scene (n_particles {self.scene.n_particles})"
             )
         self._ranked = not np.array_equal(self.rank, np.arange(self.scene.n_particles))
         # the tree is a function of the event times alone (E.tree_update), so rebuilding it gives the
