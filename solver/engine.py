@@ -871,13 +871,13 @@ LIST_MARGIN = 1e-6
 
 
 @njit(**JIT)
-def predict_nl(P, Q, I, i, t, nbr, ctr, L, rs):
+def predict_nl(P, Q, I, i, t, nbr, cf, L, rs):
     """Earliest event of sphere i after time t in the neighbour-list loop: leaving its shell, or a
     contact with a member of its neighbour list (``nbr[i, :I[i, NN]]``).
 
     Shell (Donev, Torquato & Stillinger, J. Comput. Phys. 202 (2005) 737, "bounding neighbourhoods";
     Smallenburg, Eur. Phys. J. E 45 (2022) 22): sphere i stays within ``rs`` (half the skin) of its
-    shell centre ``c_i = ctr[i]``; the shell-leave time is the root s > 0 of
+    shell centre ``c_i = cf[i, :3]``; the shell-leave time is the root s > 0 of
     ``|x_i + v_i s - c_i| = rs``, ``s = (-b + sqrt(b^2 - v^2 (e^2 - rs^2))) / v^2`` with
     ``e = x_i - c_i``, ``b = e.v`` (written without cancellation for b > 0). Two spheres can touch
     while both are inside their shells only if ``|c_i - c_k| <= r_i + r_k + 2 rs``: the list holds
@@ -892,9 +892,9 @@ def predict_nl(P, Q, I, i, t, nbr, ctr, L, rs):
     vyi = P[i, VY]
     vzi = P[i, VZ]
     # --- shell leave
-    ex = xi - ctr[i, 0]
-    ey = yi - ctr[i, 1]
-    ez = zi - ctr[i, 2]
+    ex = xi - cf[i, 0]
+    ey = yi - cf[i, 1]
+    ez = zi - cf[i, 2]
     v2 = vxi * vxi + vyi * vyi + vzi * vzi
     ts = math.inf
     if v2 > 0.0:
@@ -963,47 +963,77 @@ def predict_nl(P, Q, I, i, t, nbr, ctr, L, rs):
 
 
 @njit(**JIT)
-def centre_cell(ctr, i, nc, w):
+def centre_cell(cf, i, nc, w):
     """Cell ``(cz nc + cy) nc + cx`` of sphere i's shell centre."""
-    cx = min(int(ctr[i, 0] / w), nc - 1)
-    cy = min(int(ctr[i, 1] / w), nc - 1)
-    cz = min(int(ctr[i, 2] / w), nc - 1)
+    cx = min(int(cf[i, 0] / w), nc - 1)
+    cy = min(int(cf[i, 1] / w), nc - 1)
+    cz = min(int(cf[i, 2] / w), nc - 1)
     return (cz * nc + cy) * nc + cx
 
 
 @njit(**JIT)
-def nl_scan(P, I, i, nbr, ctr, head, nc, w, L, dl, mode):
-    """The spheres k != i whose shell centre is within ``r_i + r_k + dl`` of i's (nearest image; the
-    27 centre cells around i's, or every cell once when nc < 3), in the order of the cells.
+def _face_d2(o, f, w):
+    """Squared distance along one axis from a point at ``f`` (0 <= f <= w) in its cell to the cell
+    ``o`` (-1, 0, 1) cells away."""
+    if o == 0:
+        return 0.0
+    if o < 0:
+        return f * f
+    return (w - f) * (w - f)
 
-    ``mode`` 0: count them; 1: append them to i's list (the full build, which fills each list alone:
-    the test is symmetric); 2: append them to i's list and i to theirs (a rebuild of one list).
-    Returns the count, or -1 with nothing added if a list would exceed the capacity ``nbr.shape[1]``.
+
+@njit(**JIT)
+def nl_scan(P, I, i, nbr, cf, ci, head, nc, w, L, dl, rmin, rmax, mode):
+    """The spheres k != i whose shell centre is within ``r_i + r_k + dl`` of i's (nearest image), in
+    the order of the cells.
+
+    Centre cells of side w >= the largest list distance ``2 rmax + dl``: of the 27 cells around i's,
+    those whose box comes within w of i's centre (on average 21), or every cell once when nc < 3.
+    The shell centres ``cf[k, :3]`` (float32) and the cell links ``ci[k, 3]`` (the same rows as
+    int32) share one 16-byte row: one cache line per candidate; radii are read only where
+    ``rmin < rmax`` can matter. ``mode`` 0: count them; 1: append them to i's list (the full build,
+    which fills each list alone: the test is symmetric); 2: append them to i's list and i to theirs
+    (a rebuild of one list). Returns the count, or -1 with nothing added if a list would exceed the
+    capacity ``nbr.shape[1]``.
     """
     cap = nbr.shape[1]
     hl = 0.5 * L
-    cx = np.float64(ctr[i, 0])  # differences in float64: exact for float32 centres
-    cy = np.float64(ctr[i, 1])
-    cz = np.float64(ctr[i, 2])
+    cx = np.float64(cf[i, 0])  # differences in float64: exact for float32 centres
+    cy = np.float64(cf[i, 1])
+    cz = np.float64(cf[i, 2])
     ri = P[i, RAD]
+    smax = ri + rmax + dl
+    smax2 = smax * smax
+    smin = ri + rmin + dl
+    smin2 = smin * smin
     c = I[i, CELL]
     kx = c % nc
     ky = (c // nc) % nc
     kz = c // (nc * nc)
     lo = -1
     hi = 2
+    prune = True
     if nc < 3:  # every cell once
         lo = 0
         hi = nc
         kx = ky = kz = 0
+        prune = False
+    r2 = w * w * (1.0 + 1e-9)  # cells at least this far (squared) hold no list member
+    fx = cx - kx * w
+    fy = cy - ky * w
+    fz = cz - kz * w
     m = 0
     for oz in range(lo, hi):
+        dzz = _face_d2(oz, fz, w) if prune else 0.0
         mz = kz + oz
         if mz < 0:
             mz += nc
         elif mz >= nc:
             mz -= nc
         for oy in range(lo, hi):
+            dyy = dzz + (_face_d2(oy, fy, w) if prune else 0.0)
+            if dyy >= r2:
+                continue
             my = ky + oy
             if my < 0:
                 my += nc
@@ -1011,6 +1041,8 @@ def nl_scan(P, I, i, nbr, ctr, head, nc, w, L, dl, mode):
                 my -= nc
             row = (mz * nc + my) * nc
             for ox in range(lo, hi):
+                if prune and dyy + _face_d2(ox, fx, w) >= r2:
+                    continue
                 mx = kx + ox
                 if mx < 0:
                     mx += nc
@@ -1019,9 +1051,9 @@ def nl_scan(P, I, i, nbr, ctr, head, nc, w, L, dl, mode):
                 k = head[row + mx]
                 while k >= 0:
                     if k != i:
-                        dx = ctr[k, 0] - cx
-                        dy = ctr[k, 1] - cy
-                        dz = ctr[k, 2] - cz
+                        dx = cf[k, 0] - cx
+                        dy = cf[k, 1] - cy
+                        dz = cf[k, 2] - cz
                         if dx > hl:
                             dx -= L
                         elif dx < -hl:
@@ -1034,8 +1066,14 @@ def nl_scan(P, I, i, nbr, ctr, head, nc, w, L, dl, mode):
                             dz -= L
                         elif dz < -hl:
                             dz += L
-                        s = ri + P[k, RAD] + dl
-                        if dx * dx + dy * dy + dz * dz < s * s:
+                        d2 = dx * dx + dy * dy + dz * dz
+                        near = False
+                        if d2 < smin2:
+                            near = True
+                        elif d2 < smax2:
+                            s = ri + P[k, RAD] + dl
+                            near = d2 < s * s
+                        if near:
                             if mode > 0:
                                 if m >= cap or (mode == 2 and I[k, NN] >= cap):
                                     if mode == 2:  # undo: i is the last member of each list it joined
@@ -1049,18 +1087,18 @@ def nl_scan(P, I, i, nbr, ctr, head, nc, w, L, dl, mode):
                                     nbr[k, I[k, NN]] = i
                                     I[k, NN] += 1
                             m += 1
-                    k = I[k, NXT]
+                    k = ci[k, 3]
     return m
 
 
 @njit(**JIT)
-def rebuild_nl(P, I, i, nbr, ctr, head, nc, w, L, dl):
+def rebuild_nl(P, I, i, nbr, cf, ci, head, nc, w, L, dl, rmin, rmax):
     """Shell leave of sphere i (at the event time): its position is wrapped into [0, L) and becomes
     its new shell centre (stored as float32: the centre only needs to be the same number wherever it
     is used), i leaves its old neighbours' lists and gets a new list from the cells of the shell
-    centres, joining its members' lists (the lists stay symmetric). Returns False if a list would
-    exceed its capacity: i then has an empty list and is in no list, and the event is replayed after
-    the capacity has grown.
+    centres (singly linked through ``ci[:, 3]``), joining its members' lists (the lists stay
+    symmetric). Returns False if a list would exceed its capacity: i then has an empty list and is
+    in no list, and the event is replayed after the capacity has grown.
     """
     for col in (X, Y, Z):
         x = P[i, col]
@@ -1078,46 +1116,58 @@ def rebuild_nl(P, I, i, nbr, ctr, head, nc, w, L, dl):
                 break
         I[j, NN] = m
     I[i, NN] = 0
-    ctr[i, 0] = P[i, X]
-    ctr[i, 1] = P[i, Y]
-    ctr[i, 2] = P[i, Z]
-    c = centre_cell(ctr, i, nc, w)
-    if c != I[i, CELL]:
-        cell_remove(head, I, i)
-        cell_insert(head, I, i, c)
-    return nl_scan(P, I, i, nbr, ctr, head, nc, w, L, dl, 2) >= 0
+    cf[i, 0] = P[i, X]
+    cf[i, 1] = P[i, Y]
+    cf[i, 2] = P[i, Z]
+    c = centre_cell(cf, i, nc, w)
+    c0 = I[i, CELL]
+    if c != c0:
+        k = head[c0]  # unlink i from its old cell
+        if k == i:
+            head[c0] = ci[i, 3]
+        else:
+            while ci[k, 3] != i:
+                k = ci[k, 3]
+            ci[k, 3] = ci[i, 3]
+        ci[i, 3] = head[c]
+        head[c] = i
+        I[i, CELL] = c
+    return nl_scan(P, I, i, nbr, cf, ci, head, nc, w, L, dl, rmin, rmax, 2) >= 0
 
 
 @njit(**JIT)
-def build_nl(P, I, nbr, ctr, head, nc, w, L, dl):
+def build_nl(P, I, nbr, cf, ci, head, nc, w, L, dl, rmin, rmax):
     """All shell centres (the positions, which must lie in [0, L)), their cells and every list from
     scratch. Returns -1, or, if a list would exceed the capacity ``nbr.shape[1]``, the longest list
     (nothing is built then: grow ``nbr`` and call again)."""
     n = P.shape[0]
     head[:] = -1
     for i in range(n):
-        ctr[i, 0] = P[i, X]
-        ctr[i, 1] = P[i, Y]
-        ctr[i, 2] = P[i, Z]
+        cf[i, 0] = P[i, X]
+        cf[i, 1] = P[i, Y]
+        cf[i, 2] = P[i, Z]
     for i in range(n - 1, -1, -1):
-        cell_insert(head, I, i, centre_cell(ctr, i, nc, w))
+        c = centre_cell(cf, i, nc, w)
+        I[i, CELL] = c
+        ci[i, 3] = head[c]
+        head[c] = i
     longest = 0
     for i in range(n):
         I[i, NN] = 0
-        longest = max(longest, nl_scan(P, I, i, nbr, ctr, head, nc, w, L, dl, 0))
+        longest = max(longest, nl_scan(P, I, i, nbr, cf, ci, head, nc, w, L, dl, rmin, rmax, 0))
     if longest > nbr.shape[1]:
         return longest
     for i in range(n):
-        nl_scan(P, I, i, nbr, ctr, head, nc, w, L, dl, 1)
+        nl_scan(P, I, i, nbr, cf, ci, head, nc, w, L, dl, rmin, rmax, 1)
     return -1
 
 
 @njit(**JIT)
-def predict_all_nl(P, Q, I, t, nbr, ctr, L, rs, tk, ti, off, rank=None):
+def predict_all_nl(P, Q, I, t, nbr, cf, L, rs, tk, ti, off, rank=None):
     """:func:`predict_all` of the neighbour-list loop (:func:`predict_nl`)."""
     key = np.empty(P.shape[0])
     for i in range(P.shape[0]):
-        key[i] = predict_nl(P, Q, I, i, t, nbr, ctr, L, rs)
+        key[i] = predict_nl(P, Q, I, i, t, nbr, cf, L, rs)
     tree_build(tk, ti, off, key, rank)
 
 
@@ -1144,7 +1194,8 @@ def nl_geometry(L: float, dmax: float, skin: float) -> tuple[float, int, float]:
     """``(delta, nc, w)`` of the neighbour lists: the skin delta = skin * dmax (the shell radius is
     delta / 2), reduced to 0.9 (L / 2 - dmax) in boxes where listed pairs would not all be closer
     than L / 2 (the nearest image is then the touching one); the centre cells of side
-    ``w >= dmax + delta (1 + LIST_MARGIN)`` (the list distance), nc of them a side."""
+    ``w >= dmax + delta (1 + LIST_MARGIN)`` (the largest list distance), nc of them a side
+    (:func:`nl_scan`)."""
     if not (skin > 0.0 and math.isfinite(skin)):
         raise ValueError(f"neighbour-list skin = {skin!r} is invalid: allowed a finite number > 0")
     delta = min(skin * dmax, 0.9 * (0.5 * L - dmax))
@@ -1232,9 +1283,11 @@ def make_advance(
         :func:`move_to3`, :func:`collide3`, :func:`cross3`), fixed at compile time.
     neighbour_list : (3D only) predict collisions against neighbour lists with a shell instead of the
         27 cells (:func:`predict_nl`); a shell leave (:func:`rebuild_nl`, counted as a crossing)
-        replaces the cell crossings. The loop then takes four more arguments: the lists ``nbr``
-        (N, capacity) int32, the shell centres ``ctr`` (N, 3) float32, the shell radius ``rs`` and
-        the list distance ``dl`` (:func:`nl_geometry`), and ``nc, w, head`` are the centres' cells.
+        replaces the cell crossings. The loop then takes seven more arguments: the lists ``nbr``
+        (N, capacity) int32, the shell centres and centre-cell links as one (N, 4) int32 array ``ci``
+        and its float32 view ``cf`` (:func:`nl_scan`), the shell radius ``rs``, the list distance
+        ``dl`` beyond r_i + r_k (:func:`nl_geometry`) and the smallest and largest radius; ``nc, w,
+        head`` are the centres' cells.
         It returns LIST_FULL when a list would exceed its capacity (nothing of that event is done).
     """
     if dimension not in (2, 3):
@@ -1272,9 +1325,12 @@ def make_advance(
         prof,
         rank,
         nbr=None,
-        ctr=None,
+        cf=None,
+        ci=None,
         rs=0.0,
         dl=0.0,
+        rmin=0.0,
+        rmax=0.0,
     ):
         n_ev = 0
         status = DONE
@@ -1306,7 +1362,7 @@ def make_advance(
                     if profile:
                         c1 = cycles()
                     if nlist:
-                        ev = predict_nl(P, Q, I, i, t, nbr, ctr, L, rs)
+                        ev = predict_nl(P, Q, I, i, t, nbr, cf, L, rs)
                     elif dim3:
                         ev = predict3(P, Q, I, i, t, FULL, nc, w, L, head)
                     else:
@@ -1359,7 +1415,7 @@ def make_advance(
                 if profile:
                     c1 = cycles()
                 if nlist:
-                    ev = predict_nl(P, Q, I, i, t, nbr, ctr, L, rs)
+                    ev = predict_nl(P, Q, I, i, t, nbr, cf, L, rs)
                 elif dim3:
                     ev = predict3(P, Q, I, i, t, FULL, nc, w, L, head)
                 else:
@@ -1372,7 +1428,7 @@ def make_advance(
                 if profile:
                     c3 = cycles()
                 if nlist:
-                    ev = predict_nl(P, Q, I, j, t, nbr, ctr, L, rs)
+                    ev = predict_nl(P, Q, I, j, t, nbr, cf, L, rs)
                 elif dim3:
                     ev = predict3(P, Q, I, j, t, FULL, nc, w, L, head)
                 else:
@@ -1406,7 +1462,7 @@ def make_advance(
                     status = DONE
                     break
                 move_to3(P, i, t)
-                if not rebuild_nl(P, I, i, nbr, ctr, head, nc, w, L, dl):
+                if not rebuild_nl(P, I, i, nbr, cf, ci, head, nc, w, L, dl, rmin, rmax):
                     n_ev -= 1  # not done: replayed once the lists have grown
                     stats[S_SINCE_SYNC] -= 1
                     status = LIST_FULL
@@ -1414,7 +1470,7 @@ def make_advance(
                 stats[S_CROSS] += 1
                 if profile:
                     c1 = cycles()
-                ev = predict_nl(P, Q, I, i, t, nbr, ctr, L, rs)
+                ev = predict_nl(P, Q, I, i, t, nbr, cf, L, rs)
                 if profile:
                     c2 = cycles()
                 w_up = tree_update(tk, ti, off, i, ev, la_up, rank)

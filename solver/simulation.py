@@ -143,7 +143,9 @@ class Simulation:
             self.skin = float(self.skin)
             self._rs = 0.5 * delta  # shell radius
             self._dl = delta * (1.0 + E.LIST_MARGIN)  # list distance beyond r_i + r_k
-            self._ARRAYS = Simulation._ARRAYS + ("nbr", "ctr")
+            self._rmin = float(radius.min())
+            self._rmax = float(radius.max())
+            self._ARRAYS = Simulation._ARRAYS + ("nbr", "cen")
             mean = 8.0 * scene.packing_fraction * (1.0 + delta / dmax) ** 3  # listed per sphere (d = dmax)
             self._capacity0 = int(math.ceil(1.5 * mean)) + 6
         self._t_ref = scene.mean_diameter / scene.vbar0
@@ -202,7 +204,8 @@ class Simulation:
         self.I = np.zeros((n, E.NI), dtype=E.INDEX)  # events, cell lists, collision counters
         if self.neighbour_list:
             self.nbr = np.zeros((n, self._capacity0), dtype=E.INDEX)  # neighbour lists (length: I[:, NN])
-            self.ctr = np.zeros((n, 3), dtype=np.float32)  # shell centres
+            # shell centres (float32, the columns 0-2 of the float32 view) and centre-cell links
+            self.cen = np.zeros((n, 4), dtype=E.INDEX)
         self._allocate_tree()
 
     def _allocate_tree(self):
@@ -255,7 +258,7 @@ class Simulation:
         self.streak = self.streak[order]
         if self.neighbour_list:  # rebuilt below
             self.nbr = np.ascontiguousarray(self.nbr[order])
-            self.ctr = np.ascontiguousarray(self.ctr[order])
+            self.cen = np.ascontiguousarray(self.cen[order])
         self.rank = np.arange(self.scene.n_particles, dtype=E.INDEX)  # the rows' order from here on
         self._ranked = False  # rank == row: the kernels break ties by row, without the rank lookups
         self._rebuild()
@@ -282,7 +285,10 @@ class Simulation:
         self.head[named] = inv[self.head[named]]
         if self.neighbour_list:  # list members are rows too (entries past a list's length: any row)
             self.nbr = np.ascontiguousarray(inv[self.nbr[order]])
-            self.ctr = np.ascontiguousarray(self.ctr[order])
+            cen = self.cen[order]
+            named = cen[:, 3] >= 0  # the centre-cell links
+            cen[named, 3] = inv[cen[named, 3]]
+            self.cen = np.ascontiguousarray(cen)
         self.I = np.ascontiguousarray(I)
         self.P = np.ascontiguousarray(self.P[order])
         self.Q = np.ascontiguousarray(self.Q[order])
@@ -316,7 +322,18 @@ class Simulation:
         if self.neighbour_list:
             while True:
                 need = E.build_nl(
-                    self.P, self.I, self.nbr, self.ctr, self.head, self.nc, self.w, self.L, self._dl
+                    self.P,
+                    self.I,
+                    self.nbr,
+                    self.cen.view(np.float32),
+                    self.cen,
+                    self.head,
+                    self.nc,
+                    self.w,
+                    self.L,
+                    self._dl,
+                    self._rmin,
+                    self._rmax,
                 )
                 if need < 0:
                     break
@@ -327,7 +344,7 @@ class Simulation:
                 self.I,
                 0.0,
                 self.nbr,
-                self.ctr,
+                self.cen.view(np.float32),
                 self.L,
                 self._rs,
                 self.tk,
@@ -425,7 +442,16 @@ class Simulation:
                 self._rank_arg,
             )
             if self.neighbour_list:
-                status, n_ev = kernel(*args, self.nbr, self.ctr, self._rs, self._dl)
+                status, n_ev = kernel(
+                    *args,
+                    self.nbr,
+                    self.cen.view(np.float32),
+                    self.cen,
+                    self._rs,
+                    self._dl,
+                    self._rmin,
+                    self._rmax,
+                )
                 if status == E.LIST_FULL:  # nothing of the event done: more room, then on
                     self._grow_lists()
                     continue
@@ -741,7 +767,7 @@ class Simulation:
             nl = bool(f.attrs.get("neighbour_list", 0))
             skin = float(f.attrs["skin"]) if "skin" in f.attrs else None
             if nl:
-                state.update(nbr=f["nbr"][()], ctr=f["ctr"][()])
+                state.update(nbr=f["nbr"][()], cen=f["cen"][()])
         sim = cls(scene, bookkeeping=bk, cell_factor=cf, neighbour_list=nl, skin=skin, _state=state)
         sim.checkpoint_extra = extra
         return sim
@@ -754,7 +780,7 @@ class Simulation:
         "streak": np.int32,
         "rank": E.INDEX,
         "nbr": E.INDEX,
-        "ctr": np.float32,
+        "cen": E.INDEX,
     }
 
     def _restore(self, state):
@@ -775,10 +801,10 @@ class Simulation:
         if self.neighbour_list and (
             self.nbr.ndim != 2
             or self.nbr.shape[0] != self.scene.n_particles
-            or self.ctr.shape != (self.scene.n_particles, 3)
+            or self.cen.shape != (self.scene.n_particles, 4)
         ):
             raise ValueError(
-                f"checkpoint neighbour lists of shape {self.nbr.shape}, centres {self.ctr.shape} do not "
+                f"checkpoint neighbour lists of shape {self.nbr.shape}, centres {self.cen.shape} do not "
                 f"fit its scene (n_particles {self.scene.n_particles})"
             )
         self._ranked = not np.array_equal(self.rank, np.arange(self.scene.n_particles))
