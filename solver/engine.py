@@ -1172,21 +1172,43 @@ def predict_all_nl(P, Q, I, t, nbr, cf, L, rs, tk, ti, off, rank=None):
 
 
 @njit(**JIT)
-def min_pair_gap_nl(P, I, nbr, L):
-    """:func:`min_pair_gap3` over the neighbour lists (every pair closer than the skin is listed)."""
+def min_pair_gap_nl(P, I, ci, head, nc, L):
+    """:func:`min_pair_gap3` for the neighbour-list loop: the pairs of spheres whose shell centres
+    share a cell or neighbouring cells (every listed pair among them), at their nearest image."""
     gap = math.inf
+    hl = 0.5 * L
+    lo = -1
+    hi = 2
+    if nc < 3:
+        lo = 0
+        hi = nc
     for i in range(P.shape[0]):
-        for q in range(I[i, NN]):
-            k = nbr[i, q]
-            dx = P[k, X] - P[i, X]
-            dy = P[k, Y] - P[i, Y]
-            dz = P[k, Z] - P[i, Z]
-            dx -= L * math.floor(dx / L + 0.5)
-            dy -= L * math.floor(dy / L + 0.5)
-            dz -= L * math.floor(dz / L + 0.5)
-            g = math.sqrt(dx * dx + dy * dy + dz * dz) - (P[i, RAD] + P[k, RAD])
-            if g < gap:
-                gap = g
+        c = I[i, CELL]
+        kx = c % nc
+        ky = (c // nc) % nc
+        kz = c // (nc * nc)
+        if nc < 3:
+            kx = ky = kz = 0
+        for oz in range(lo, hi):
+            mz = (kz + oz) % nc
+            for oy in range(lo, hi):
+                my = (ky + oy) % nc
+                for ox in range(lo, hi):
+                    mx = (kx + ox) % nc
+                    k = head[(mz * nc + my) * nc + mx]
+                    while k >= 0:
+                        if k != i:
+                            dx = P[k, X] - P[i, X]
+                            dy = P[k, Y] - P[i, Y]
+                            dz = P[k, Z] - P[i, Z]
+                            dx -= L * math.floor(dx / L + 0.5)
+                            dy -= L * math.floor(dy / L + 0.5)
+                            dz -= L * math.floor(dz / L + 0.5)
+                            if abs(dx) < hl and abs(dy) < hl and abs(dz) < hl:
+                                g = math.sqrt(dx * dx + dy * dy + dz * dz) - (P[i, RAD] + P[k, RAD])
+                                if g < gap:
+                                    gap = g
+                        k = ci[k, 3]
     return gap
 
 

@@ -698,7 +698,7 @@ class Simulation:
 
     def _min_pair_gap(self) -> float:
         if self.neighbour_list:
-            return E.min_pair_gap_nl(self.P, self.I, self.nbr, self.L)
+            return E.min_pair_gap_nl(self.P, self.I, self.cen, self.head, self.nc, self.L)
         if self.dimension == 3:
             return E.min_pair_gap3(self.P, self.I, self.nc, self.w, self.L, self.head)
         return E.min_pair_gap(self.P, self.I, self.nc, self.w, self.L, self.head)

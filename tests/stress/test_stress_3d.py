@@ -24,12 +24,21 @@ import numpy as np
 import pytest
 from stress_support import OVERLAP_TOL, Invariants, place, run_in_chunks
 
+import solver.simulation
 from solver import Scene, Simulation
 
 pytestmark = pytest.mark.stress
 
 D = 1e-3  # diameter (m)
 COLLAPSE_TIMEOUT_S = 120
+
+
+@pytest.fixture(autouse=True, params=["cells", "lists"])
+def engine(request, monkeypatch):
+    """Every test here runs on both 3D event loops: cells and neighbour lists (the Simulation default
+    NEIGHBOUR_LIST_3D switched)."""
+    monkeypatch.setattr(solver.simulation, "NEIGHBOUR_LIST_3D", request.param == "lists")
+    return request.param
 
 
 def _scene(n, nu, r=1.0, tc=0.0, seed=0, **kw):
@@ -72,8 +81,9 @@ _COLLAPSE = textwrap.dedent("""
     import json, sys, time
     import numpy as np
     from solver import InelasticCollapseError, Scene, Simulation
-    r, n = float(sys.argv[1]), int(sys.argv[2])
-    sim = Simulation(Scene(n_particles=n, packing_fraction=0.25, restitution=r, tc=0.0, seed=1, dimension=3))
+    r, n, lists = float(sys.argv[1]), int(sys.argv[2]), sys.argv[3] == "lists"
+    sim = Simulation(Scene(n_particles=n, packing_fraction=0.25, restitution=r, tc=0.0, seed=1, dimension=3),
+                     neighbour_list=lists)
     sim.equilibrate(10)
     t = time.perf_counter()
     out = {"raised": False}
@@ -89,9 +99,9 @@ _COLLAPSE = textwrap.dedent("""
 
 
 @pytest.mark.parametrize("r,n", [(0.1, 1000), (0.3, 2000)])
-def test_3d_collapse_without_tc_is_detected_and_reported_in_bounded_time(r, n):
+def test_3d_collapse_without_tc_is_detected_and_reported_in_bounded_time(r, n, engine):
     p = subprocess.run(
-        [sys.executable, "-c", _COLLAPSE, str(r), str(n)],
+        [sys.executable, "-c", _COLLAPSE, str(r), str(n), engine],
         capture_output=True,
         text=True,
         check=False,

@@ -14,7 +14,16 @@ import numpy as np
 import pytest
 from validation_support import min_gap_kdtree
 
+import solver.simulation
 from solver import Scene, Simulation, enskog_rate
+
+
+@pytest.fixture(autouse=True, params=["cells", "lists"])
+def engine(request, monkeypatch):
+    """Every test here runs on both 3D event loops: cells and neighbour lists (the Simulation default
+    NEIGHBOUR_LIST_3D switched)."""
+    monkeypatch.setattr(solver.simulation, "NEIGHBOUR_LIST_3D", request.param == "lists")
+    return request.param
 
 
 def _run(n, nu, min_collisions, seed):

@@ -17,9 +17,18 @@ import numpy as np
 import pytest
 from validation_support import periodic_diff, reference_from_sim
 
+import solver.simulation
 from solver import Scene, Simulation
 
 N_COLL = 50
+
+
+@pytest.fixture(autouse=True, params=["cells", "lists"])
+def engine(request, monkeypatch):
+    """Every test here runs on both 3D event loops: cells and neighbour lists (the Simulation default
+    NEIGHBOUR_LIST_3D switched)."""
+    monkeypatch.setattr(solver.simulation, "NEIGHBOUR_LIST_3D", request.param == "lists")
+    return request.param
 
 
 def _poly_scene(n, seed):
