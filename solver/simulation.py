@@ -146,8 +146,6 @@ class Simulation:
             self._rmin = float(radius.min())
             self._rmax = float(radius.max())
             self._ARRAYS = Simulation._ARRAYS + ("nbr", "cen")
-            mean = 8.0 * scene.packing_fraction * (1.0 + delta / dmax) ** 3  # listed per sphere (d = dmax)
-            self._capacity0 = int(math.ceil(1.5 * mean)) + 6
         self._t_ref = scene.mean_diameter / scene.vbar0
         self.r = scene.restitution
         self.tc = scene.tc
@@ -203,7 +201,9 @@ class Simulation:
         self.Q = np.empty((n, E.NQ))  # collision-candidate and cell-crossing times
         self.I = np.zeros((n, E.NI), dtype=E.INDEX)  # events, cell lists, collision counters
         if self.neighbour_list:
-            self.nbr = np.zeros((n, self._capacity0), dtype=E.INDEX)  # neighbour lists (length: I[:, NN])
+            self.nbr = np.zeros(
+                (n, self._list_capacity()), dtype=E.INDEX
+            )  # neighbour lists (length: I[:, NN])
             # shell centres (float32, the columns 0-2 of the float32 view) and centre-cell links
             self.cen = np.zeros((n, 4), dtype=E.INDEX)
         self._allocate_tree()
@@ -368,6 +368,12 @@ class Simulation:
             self.toff,
             self._rank_arg,
         )
+
+    def _list_capacity(self) -> int:
+        """Initial capacity of a neighbour list: 1.5 times the mean length 8 nu (1 + delta / d)^3 of
+        equal spheres, plus 6 (grown when a list needs more, :meth:`_grow_lists`)."""
+        mean = 8.0 * self.scene.packing_fraction * (1.0 + 2.0 * self._rs / (2.0 * self._rmax)) ** 3
+        return int(math.ceil(1.5 * mean)) + 6
 
     def _grow_lists(self, need=0):
         """Widen the neighbour lists' capacity (by a quarter, at least 4, to at least ``need``); the
