@@ -43,10 +43,15 @@ RESORT_MIN_N = 30_000
 #: rows are re-sorted the event tree breaks ties by rank, which cost 0.88-0.91x at N = 99856, r = 0.9,
 #: tau = 1 and 100 (60 collisions per particle), where the order of the start has not decayed yet.
 RESORT_AFTER = 150
-#: Neighbour lists with a shell by default in 3D (Simulation(neighbour_list=None)); 2D runs on cells.
-NEIGHBOUR_LIST_3D = False
-#: Default skin of the neighbour lists, in largest diameters.
-DEFAULT_SKIN = 0.3
+#: 3D scenes from this packing fraction on run on neighbour lists by default (neighbour_list=None);
+#: below it, and in 2D, on cells. Interleaved A/B (docs/performance-notes.md, "3D: neighbour lists"),
+#: elastic, CPU-time rates, lists with the default skin against cells: 0.70x (N = 1e4) and 0.66x (1e5)
+#: at nu = 0.25, 1.02x at 0.35 (1e4), 1.17x and 1.09x at 0.4, 1.43x and 1.38x at 0.45.
+NEIGHBOUR_LIST_MIN_NU = 0.4
+#: Default skin of the neighbour lists, in largest diameters: the fastest of 0.2-0.5 at nu = 0.3-0.45
+#: and within 7 % of the fastest (0.7-0.8) at nu = 0.25, where it keeps the state at 244 B per sphere
+#: (0.7: 259 B; the budget is 250 B).
+DEFAULT_SKIN = 0.5
 #: Version of the checkpoint layout written; READABLE_VERSIONS are read (version 1 also stored the
 #: event heap, which version 2 rebuilds from the event times instead).
 CHECKPOINT_VERSION = 2
@@ -76,7 +81,8 @@ class Simulation:
     neighbour_list : bool or None
         3D only: predict collisions against neighbour lists with a shell (:func:`solver.engine.predict_nl`)
         instead of the 27 neighbour cells; the same collisions within floating point, a speed choice.
-        None: NEIGHBOUR_LIST_3D in 3D, False in 2D (True in 2D is refused). ``cell_factor`` is then
+        None: in 3D from packing fraction NEIGHBOUR_LIST_MIN_NU on (where lists are faster), else
+        cells; 2D always runs on cells (True in 2D is refused). ``cell_factor`` is then
         not used: the cells index the shell centres and have the side of the list distance.
     skin : float or None
         Skin of the neighbour lists in largest diameters (list distance ``r_i + r_k + skin dmax``,
@@ -130,7 +136,7 @@ class Simulation:
             )
         self.w = L / self.nc
         if neighbour_list is None:
-            neighbour_list = NEIGHBOUR_LIST_3D if dim == 3 else False
+            neighbour_list = dim == 3 and scene.packing_fraction >= NEIGHBOUR_LIST_MIN_NU
         if not isinstance(neighbour_list, (bool, np.bool_)):
             raise ValueError(f"neighbour_list = {neighbour_list!r} is invalid: allowed True, False or None")
         if neighbour_list and dim != 3:

@@ -35,9 +35,11 @@ COLLAPSE_TIMEOUT_S = 120
 
 @pytest.fixture(autouse=True, params=["cells", "lists"])
 def engine(request, monkeypatch):
-    """Every test here runs on both 3D event loops: cells and neighbour lists (the Simulation default
-    NEIGHBOUR_LIST_3D switched)."""
-    monkeypatch.setattr(solver.simulation, "NEIGHBOUR_LIST_3D", request.param == "lists")
+    """Every test here runs on both 3D event loops, cells and neighbour lists (the packing fraction
+    from which Simulation defaults to lists set to 0 or infinity)."""
+    monkeypatch.setattr(
+        solver.simulation, "NEIGHBOUR_LIST_MIN_NU", 0.0 if request.param == "lists" else math.inf
+    )
     return request.param
 
 

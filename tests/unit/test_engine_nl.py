@@ -129,7 +129,7 @@ def test_a_full_list_grows_and_changes_no_result(monkeypatch):
     assert grows == [1]  # the build
     cap0 = tight.nbr.shape[1]
     assert cap0 == int(tight.I[:, E.NN].max()) < ample.nbr.shape[1]
-    t = scene.t_of(50.0)
+    t = scene.t_of(400.0)
     ample.advance_to(t)
     tight.advance_to(t)
     assert len(grows) >= 2 and tight.nbr.shape[1] > cap0  # grown inside the loop too
@@ -181,6 +181,14 @@ def test_neighbour_list_bad_input_is_refused_with_a_clear_error():
     assert delta == pytest.approx(0.9 * 0.25) and nc == 2
 
 
-def test_2d_default_stays_on_cells():
-    sim = Simulation(Scene(200, packing_fraction=0.25))
-    assert not sim.neighbour_list and not hasattr(sim, "nbr")
+def test_default_engine_lists_for_dense_3d_only():
+    """2D always on cells; 3D on lists from NEIGHBOUR_LIST_MIN_NU on, where they are faster."""
+    from solver.simulation import DEFAULT_SKIN, NEIGHBOUR_LIST_MIN_NU
+
+    for nu in (0.25, 0.45):
+        sim = Simulation(Scene(200, packing_fraction=nu))
+        assert not sim.neighbour_list and not hasattr(sim, "nbr")
+    assert not Simulation(Scene(500, packing_fraction=0.25, dimension=3)).neighbour_list
+    dense = Simulation(Scene(500, packing_fraction=NEIGHBOUR_LIST_MIN_NU, dimension=3))
+    assert dense.neighbour_list and dense.skin == DEFAULT_SKIN
+    assert not Simulation(Scene(500, packing_fraction=0.45, dimension=3), neighbour_list=False).neighbour_list
