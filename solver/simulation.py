@@ -44,9 +44,10 @@ RESORT_MIN_N = 30_000
 #: tau = 1 and 100 (60 collisions per particle), where the order of the start has not decayed yet.
 RESORT_AFTER = 150
 #: 3D scenes from this packing fraction on run on neighbour lists by default (neighbour_list=None);
-#: below it, and in 2D, on cells. Interleaved A/B (docs/performance-notes.md, "3D: neighbour lists"),
-#: elastic, CPU-time rates, lists with the default skin against cells: 0.70x (N = 1e4) and 0.66x (1e5)
-#: at nu = 0.25, 1.02x at 0.35 (1e4), 1.17x and 1.09x at 0.4, 1.43x and 1.38x at 0.45.
+#: below it, and in 2D, on cells. Interleaved CPU-time rates, elastic, lists with the default skin
+#: against cells: 0.75x, 0.69x, 0.61x at nu = 0.25 and N = 1e3, 1e4, 1e5; 1.20x, 1.13x, 1.01x at
+#: nu = 0.4 (at 267 instead of 163 B per sphere); skin 0.3 1.11x at 0.45 (1e4). Measured in
+#: docs/performance-notes.md, "3D: lists against cells, the anchor, the limit (session 8)".
 NEIGHBOUR_LIST_MIN_NU = 0.4
 #: Default skin of the neighbour lists, in largest diameters: the fastest of 0.2-0.5 at nu = 0.3-0.45
 #: and within 7 % of the fastest (0.7-0.8) at nu = 0.25, where it keeps the state at 244 B per sphere
