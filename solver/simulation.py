@@ -43,6 +43,16 @@ RESORT_MIN_N = 30_000
 #: rows are re-sorted the event tree breaks ties by rank, which cost 0.88-0.91x at N = 99856, r = 0.9,
 #: tau = 1 and 100 (60 collisions per particle), where the order of the start has not decayed yet.
 RESORT_AFTER = 150
+#: 3D scenes from this packing fraction on run on neighbour lists by default (neighbour_list=None);
+#: below it, and in 2D, on cells. Interleaved CPU-time rates, elastic, lists with the default skin
+#: against cells: 0.75x, 0.69x, 0.61x at nu = 0.25 and N = 1e3, 1e4, 1e5; 1.20x, 1.13x, 1.01x at
+#: nu = 0.4 (at 267 instead of 163 B per sphere); skin 0.3 1.11x at 0.45 (1e4). Measured in
+#: docs/performance-notes.md, "3D: lists against cells, the anchor, the limit (session 8)".
+NEIGHBOUR_LIST_MIN_NU = 0.4
+#: Default skin of the neighbour lists, in largest diameters: the fastest of 0.2-0.5 at nu = 0.3-0.45
+#: and within 7 % of the fastest (0.7-0.8) at nu = 0.25, where it keeps the state at 244 B per sphere
+#: (0.7: 259 B; the budget is 250 B).
+DEFAULT_SKIN = 0.5
 #: Version of the checkpoint layout written; READABLE_VERSIONS are read (version 1 also stored the
 #: event heap, which version 2 rebuilds from the event times instead).
 CHECKPOINT_VERSION = 2
@@ -69,9 +79,27 @@ class Simulation:
         ``max(1, 0.625 / sqrt(nu))`` (1.25 at nu = 0.25, about 2.8 at nu = 0.05: fewer cell crossings
         in dilute gases; measured with ``python -m solver.bench --cell-factor``); in 3D
         :func:`default_cell_factor_3d` (1 at nu >= 0.25).
+    neighbour_list : bool or None
+        3D only: predict collisions against neighbour lists with a shell (:func:`solver.engine.predict_nl`)
+        instead of the 27 neighbour cells; the same collisions within floating point, a speed choice.
+        None: in 3D from packing fraction NEIGHBOUR_LIST_MIN_NU on (where lists are faster), else
+        cells; 2D always runs on cells (True in 2D is refused). ``cell_factor`` is then
+        not used: the cells index the shell centres and have the side of the list distance.
+    skin : float or None
+        Skin of the neighbour lists in largest diameters (list distance ``r_i + r_k + skin dmax``,
+        shell radius ``skin dmax / 2``); None: DEFAULT_SKIN. Reduced in boxes of fewer than
+        ``2 (1 + skin)`` diameters (:func:`solver.engine.nl_geometry`).
     """
 
-    def __init__(self, scene: Scene, bookkeeping=frozenset(), cell_factor: float | None = None, _state=None):
+    def __init__(
+        self,
+        scene: Scene,
+        bookkeeping=frozenset(),
+        cell_factor: float | None = None,
+        neighbour_list: bool | None = None,
+        skin: float | None = None,
+        _state=None,
+    ):
         if not isinstance(scene, Scene):
             raise TypeError(f"Simulation needs a solver.Scene, got {type(scene).__name__}")
         bk = frozenset(bookkeeping)
@@ -108,6 +136,23 @@ class Simulation:
                 "(use a larger cell_factor)"
             )
         self.w = L / self.nc
+        if neighbour_list is None:
+            neighbour_list = dim == 3 and scene.packing_fraction >= NEIGHBOUR_LIST_MIN_NU
+        if not isinstance(neighbour_list, (bool, np.bool_)):
+            raise ValueError(f"neighbour_list = {neighbour_list!r} is invalid: allowed True, False or None")
+        if neighbour_list and dim != 3:
+            raise ValueError("neighbour_list=True is implemented for dimension = 3 only (2D runs on cells)")
+        #: neighbour lists with a shell (3D): speed only
+        self.neighbour_list = bool(neighbour_list)
+        self.skin = DEFAULT_SKIN if skin is None else skin
+        if self.neighbour_list:
+            delta, self.nc, self.w = E.nl_geometry(L, dmax, self.skin)
+            self.skin = float(self.skin)
+            self._rs = 0.5 * delta  # shell radius
+            self._dl = delta * (1.0 + E.LIST_MARGIN)  # list distance beyond r_i + r_k
+            self._rmin = float(radius.min())
+            self._rmax = float(radius.max())
+            self._ARRAYS = Simulation._ARRAYS + ("nbr", "cen")
         self._t_ref = scene.mean_diameter / scene.vbar0
         self.r = scene.restitution
         self.tc = scene.tc
@@ -162,6 +207,12 @@ class Simulation:
         self.head = np.empty(self.nc**self.dimension, dtype=E.INDEX)  # first particle of each cell
         self.Q = np.empty((n, E.NQ))  # collision-candidate and cell-crossing times
         self.I = np.zeros((n, E.NI), dtype=E.INDEX)  # events, cell lists, collision counters
+        if self.neighbour_list:
+            self.nbr = np.zeros(
+                (n, self._list_capacity()), dtype=E.INDEX
+            )  # neighbour lists (length: I[:, NN])
+            # shell centres (float32, the columns 0-2 of the float32 view) and centre-cell links
+            self.cen = np.zeros((n, 4), dtype=E.INDEX)
         self._allocate_tree()
 
     def _allocate_tree(self):
@@ -212,6 +263,9 @@ class Simulation:
         self.I = np.ascontiguousarray(self.I[order])
         self.ccount0 = self.ccount0[order]
         self.streak = self.streak[order]
+        if self.neighbour_list:  # rebuilt below
+            self.nbr = np.ascontiguousarray(self.nbr[order])
+            self.cen = np.ascontiguousarray(self.cen[order])
         self.rank = np.arange(self.scene.n_particles, dtype=E.INDEX)  # the rows' order from here on
         self._ranked = False  # rank == row: the kernels break ties by row, without the rank lookups
         self._rebuild()
@@ -236,6 +290,12 @@ class Simulation:
             v[named] = inv[v[named]]
         named = self.head >= 0
         self.head[named] = inv[self.head[named]]
+        if self.neighbour_list:  # list members are rows too (entries past a list's length: any row)
+            self.nbr = np.ascontiguousarray(inv[self.nbr[order]])
+            cen = self.cen[order]
+            named = cen[:, 3] >= 0  # the centre-cell links
+            cen[named, 3] = inv[cen[named, 3]]
+            self.cen = np.ascontiguousarray(cen)
         self.I = np.ascontiguousarray(I)
         self.P = np.ascontiguousarray(self.P[order])
         self.Q = np.ascontiguousarray(self.Q[order])
@@ -264,7 +324,42 @@ class Simulation:
         return self.rank if self._ranked else None
 
     def _rebuild(self):
-        """Cells and all events from scratch (every particle at the current time)."""
+        """Cells and all events from scratch (every particle at the current time); with neighbour
+        lists, all lists (shell centres: the current positions, in [0, L))."""
+        if self.neighbour_list:
+            while True:
+                need = E.build_nl(
+                    self.P,
+                    self.I,
+                    self.nbr,
+                    self.cen.view(np.float32),
+                    self.cen,
+                    self.head,
+                    self.nc,
+                    self.w,
+                    self.L,
+                    self._dl,
+                    self._rmin,
+                    self._rmax,
+                )
+                if need < 0:
+                    break
+                self._grow_lists(need)
+            E.predict_all_nl(
+                self.P,
+                self.Q,
+                self.I,
+                0.0,
+                self.nbr,
+                self.cen.view(np.float32),
+                self.L,
+                self._rs,
+                self.tk,
+                self.ti,
+                self.toff,
+                self._rank_arg,
+            )
+            return
         E.build_cells(self.P, self.I, self.nc, self.w, self.head)
         E.predict_all(
             self.P,
@@ -281,6 +376,21 @@ class Simulation:
             self._rank_arg,
         )
 
+    def _list_capacity(self) -> int:
+        """Initial capacity of a neighbour list: 1.5 times the mean length 8 nu (1 + delta / d)^3 of
+        equal spheres, plus 6 (grown when a list needs more, :meth:`_grow_lists`)."""
+        mean = 8.0 * self.scene.packing_fraction * (1.0 + 2.0 * self._rs / (2.0 * self._rmax)) ** 3
+        return int(math.ceil(1.5 * mean)) + 6
+
+    def _grow_lists(self, need=0):
+        """Widen the neighbour lists' capacity (by a quarter, at least 4, to at least ``need``); the
+        lists are kept."""
+        n, cap = self.nbr.shape
+        new = max(need, cap + max(4, cap // 4))
+        nbr = np.zeros((n, new), dtype=E.INDEX)
+        nbr[:, :cap] = self.nbr
+        self.nbr = nbr
+
     # ---- running ------------------------------------------------------------------------
     def _kernel(self, r, tc):
         use_tc = bool(tc > 0.0 and r < 1.0)
@@ -291,7 +401,14 @@ class Simulation:
         detect = bool(r < 1.0)
         if self.dimension == 3:
             return E.make_advance(
-                use_tc, track_last, track_virial, detect, self.lookahead > 0, self._profile, dimension=3
+                use_tc,
+                track_last,
+                track_virial,
+                detect,
+                self.lookahead > 0,
+                self._profile,
+                dimension=3,
+                neighbour_list=self.neighbour_list,
             )
         return E.make_advance(use_tc, track_last, track_virial, detect, self.lookahead > 0, self._profile)
 
@@ -313,7 +430,7 @@ class Simulation:
                 if left <= 0:
                     break
                 max_events = max(left, 1)  # an event makes at most one collision
-            status, n_ev = kernel(
+            args = (
                 self.P,
                 self.Q,
                 self.I,
@@ -337,6 +454,22 @@ class Simulation:
                 self.prof,
                 self._rank_arg,
             )
+            if self.neighbour_list:
+                status, n_ev = kernel(
+                    *args,
+                    self.nbr,
+                    self.cen.view(np.float32),
+                    self.cen,
+                    self._rs,
+                    self._dl,
+                    self._rmin,
+                    self._rmax,
+                )
+                if status == E.LIST_FULL:  # nothing of the event done: more room, then on
+                    self._grow_lists()
+                    continue
+            else:
+                status, n_ev = kernel(*args)
             if status == E.DONE:
                 E.synchronise(self.P, self.Q, t_rel, self.tk, self.ti, self.toff, self._rank_arg)
                 self.t0 = t_stop_abs
@@ -451,7 +584,10 @@ class Simulation:
             self.P[rows, E.Z] = pos[:, 2] % self.L
             self.P[rows, E.VZ] = vel[:, 2]
         self.P[:, E.TL] = 0.0
-        E.build_cells(self.P, self.I, self.nc, self.w, self.head)
+        if self.neighbour_list:
+            self._rebuild()  # the lists, which the overlap check uses
+        else:
+            E.build_cells(self.P, self.I, self.nc, self.w, self.head)
         gap = float(self._min_pair_gap())
         if gap < -1e-12 * self.scene.diameter:
             raise ValueError(f"set_state: positions overlap by {-gap / self.scene.diameter:.3g} diameters")
@@ -578,6 +714,8 @@ class Simulation:
         return np.array([np.sum(P[:, E.VX] / P[:, E.IMASS]), np.sum(P[:, E.VY] / P[:, E.IMASS])])
 
     def _min_pair_gap(self) -> float:
+        if self.neighbour_list:
+            return E.min_pair_gap_nl(self.P, self.I, self.cen, self.head, self.nc, self.L)
         if self.dimension == 3:
             return E.min_pair_gap3(self.P, self.I, self.nc, self.w, self.L, self.head)
         return E.min_pair_gap(self.P, self.I, self.nc, self.w, self.L, self.head)
@@ -605,6 +743,8 @@ class Simulation:
             f.attrs["scene"] = self.scene.to_json()
             f.attrs["bookkeeping"] = json.dumps(sorted(self.bookkeeping))
             f.attrs["cell_factor"] = self.cell_factor
+            f.attrs["neighbour_list"] = int(self.neighbour_list)
+            f.attrs["skin"] = self.skin
             f.attrs["t0"] = self.t0
             f.attrs["K0"] = self.K0
             f.attrs["equilibrated"] = self.equilibrated
@@ -640,12 +780,25 @@ class Simulation:
             extra = {k: f["extra"][k][()] for k in f["extra"]}
             bk = frozenset(json.loads(f.attrs["bookkeeping"]))
             cf = float(f.attrs["cell_factor"])
-        sim = cls(scene, bookkeeping=bk, cell_factor=cf, _state=state)
+            # written before neighbour lists existed: cells
+            nl = bool(f.attrs.get("neighbour_list", 0))
+            skin = float(f.attrs["skin"]) if "skin" in f.attrs else None
+            if nl:
+                state.update(nbr=f["nbr"][()], cen=f["cen"][()])
+        sim = cls(scene, bookkeeping=bk, cell_factor=cf, neighbour_list=nl, skin=skin, _state=state)
         sim.checkpoint_extra = extra
         return sim
 
     #: dtypes of the index arrays (checkpoints written with int64 indices are read too)
-    _DTYPES = {"I": E.INDEX, "head": E.INDEX, "ccount0": E.INDEX, "streak": np.int32, "rank": E.INDEX}
+    _DTYPES = {
+        "I": E.INDEX,
+        "head": E.INDEX,
+        "ccount0": E.INDEX,
+        "streak": np.int32,
+        "rank": E.INDEX,
+        "nbr": E.INDEX,
+        "cen": E.INDEX,
+    }
 
     def _restore(self, state):
         for k in self._ARRAYS:
@@ -661,6 +814,15 @@ class Simulation:
                 f"checkpoint state of shape P {self.P.shape}, head {self.head.shape} does not fit its "
                 f"scene (dimension {self.dimension}, n_particles {self.scene.n_particles}, "
                 f"{self.nc}^{self.dimension} cells)"
+            )
+        if self.neighbour_list and (
+            self.nbr.ndim != 2
+            or self.nbr.shape[0] != self.scene.n_particles
+            or self.cen.shape != (self.scene.n_particles, 4)
+        ):
+            raise ValueError(
+                f"checkpoint neighbour lists of shape {self.nbr.shape}, centres {self.cen.shape} do not "
+                f"fit its scene (n_particles {self.scene.n_particles})"
             )
         self._ranked = not np.array_equal(self.rank, np.arange(self.scene.n_particles))
         # the tree is a function of the event times alone (E.tree_update), so rebuilding it gives the
