@@ -252,10 +252,15 @@ def test_3d_newtons_cradle_of_touching_spheres(k):
 
 def _corner_lattice(sim, n, rng):
     """n distinct corners (i w, j w, k w) of the cell grid (0 = L included), every other one in a
-    3D checkerboard so that neighbours are >= sqrt(2) w > d apart."""
+    3D checkerboard so that neighbours are >= sqrt(2) w > d apart; where the checkerboard has too few
+    (the neighbour-list engine's cells are wider than the cell engine's, side >= d + skin) and the
+    cells are wider than 1.2 d, every corner (neighbours w > 1.2 d apart, still no contact)."""
     nc, w = sim.nc, sim.w
     assert w >= D
-    pts = [(i, j, k) for k in range(nc) for j in range(nc) for i in range(nc) if (i + j + k) % 2 == 0]
+    grid = [(i, j, k) for k in range(nc) for j in range(nc) for i in range(nc)]
+    pts = [p for p in grid if sum(p) % 2 == 0]
+    if len(pts) < n and w > 1.2 * D:
+        pts = grid
     assert len(pts) >= n
     pick = rng.choice(len(pts), n, replace=False)
     return np.array([[pts[p][0] * w, pts[p][1] * w, pts[p][2] * w] for p in pick])
