@@ -24,23 +24,15 @@ import numpy as np
 import pytest
 from stress_support import OVERLAP_TOL, Invariants, place, run_in_chunks
 
-import solver.simulation
 from solver import Scene, Simulation
 
-pytestmark = pytest.mark.stress
+pytestmark = [
+    pytest.mark.stress,
+    pytest.mark.usefixtures("engine"),
+]  # both 3D event loops (tests/conftest.py)
 
 D = 1e-3  # diameter (m)
 COLLAPSE_TIMEOUT_S = 120
-
-
-@pytest.fixture(autouse=True, params=["cells", "lists"])
-def engine(request, monkeypatch):
-    """Every test here runs on both 3D event loops, cells and neighbour lists (the packing fraction
-    from which Simulation defaults to lists set to 0 or infinity)."""
-    monkeypatch.setattr(
-        solver.simulation, "NEIGHBOUR_LIST_MIN_NU", 0.0 if request.param == "lists" else math.inf
-    )
-    return request.param
 
 
 def _scene(n, nu, r=1.0, tc=0.0, seed=0, **kw):

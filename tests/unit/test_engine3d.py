@@ -8,21 +8,12 @@ import math
 import numpy as np
 import pytest
 
-import solver.simulation
 from solver import InelasticCollapseError, Scene, Simulation
 from solver import engine as E
 from solver.scene import MAX_PACKING_FRACTION_3D
 from solver.simulation import RSA_LIMIT_3D
 
-
-@pytest.fixture(autouse=True, params=["cells", "lists"])
-def engine(request, monkeypatch):
-    """Every test here runs on both 3D event loops, cells and neighbour lists (the packing fraction
-    from which Simulation defaults to lists set to 0 or infinity)."""
-    monkeypatch.setattr(
-        solver.simulation, "NEIGHBOUR_LIST_MIN_NU", 0.0 if request.param == "lists" else math.inf
-    )
-    return request.param
+pytestmark = pytest.mark.usefixtures("engine")  # both 3D event loops (tests/conftest.py)
 
 
 def _two_spheres(m1, m2, d1, d2, r, nu=0.002, cell_factor=1.0):

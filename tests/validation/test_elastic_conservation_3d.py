@@ -10,24 +10,13 @@ Asserted after every quarter of the run: relative energy drift |K/K0 - 1| <= 1e-
 ``sim.positions``, independent of the engine's own ``min_gap``).
 """
 
-import math
-
 import numpy as np
 import pytest
 from validation_support import min_gap_kdtree
 
-import solver.simulation
 from solver import Scene, Simulation, enskog_rate
 
-
-@pytest.fixture(autouse=True, params=["cells", "lists"])
-def engine(request, monkeypatch):
-    """Every test here runs on both 3D event loops, cells and neighbour lists (the packing fraction
-    from which Simulation defaults to lists set to 0 or infinity)."""
-    monkeypatch.setattr(
-        solver.simulation, "NEIGHBOUR_LIST_MIN_NU", 0.0 if request.param == "lists" else math.inf
-    )
-    return request.param
+pytestmark = pytest.mark.usefixtures("engine")  # both 3D event loops (tests/conftest.py)
 
 
 def _run(n, nu, min_collisions, seed):

@@ -17,20 +17,11 @@ import numpy as np
 import pytest
 from validation_support import periodic_diff, reference_from_sim
 
-import solver.simulation
 from solver import Scene, Simulation
 
+pytestmark = pytest.mark.usefixtures("engine")  # both 3D event loops (tests/conftest.py)
+
 N_COLL = 50
-
-
-@pytest.fixture(autouse=True, params=["cells", "lists"])
-def engine(request, monkeypatch):
-    """Every test here runs on both 3D event loops, cells and neighbour lists (the packing fraction
-    from which Simulation defaults to lists set to 0 or infinity)."""
-    monkeypatch.setattr(
-        solver.simulation, "NEIGHBOUR_LIST_MIN_NU", 0.0 if request.param == "lists" else math.inf
-    )
-    return request.param
 
 
 def _poly_scene(n, seed):
