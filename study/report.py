@@ -49,6 +49,7 @@ from study.analysis import (
     write_analysis,
 )
 from study.analysis.dimension import FCC_PEAKS, HCP_PEAKS, campaign_dimension, decay_prediction, particles
+from study.analysis.finite_size import format_onset
 
 REPORT_DIR = layout.REPORT_DIR
 
@@ -258,7 +259,7 @@ def finite_size_section(results: dict, out: Path, figures: list) -> list[str]:
             f"| {float(case['restitution']):g} | {int(case['n_particles'])} | {float(d['box_length']):.0f} | "
             f"{format_value(float(d['box_over_lambda_c']))} | {int(d['n_seeds'])} | {ex} | "
             f"{format_value(-float(d['alpha_min']), '.3f')} ({format_value(float(d['tau_alpha_min']))}) | "
-            + (f"{ts:.3g} +- {ts * te:.2g}" if np.isfinite(ts) and np.isfinite(te) else format_value(ts))
+            + format_onset(ts, te, int(d["n_seeds"]))
             + " |"
         )
     lines += [

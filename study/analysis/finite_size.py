@@ -85,6 +85,19 @@ def steepening_onset(tau, alpha, tau_low: float, delta: float) -> tuple[float, f
     return amin, float(t[i]), persistent_crossing(t[after], a[after], amin + delta)
 
 
+def format_onset(ts: float, err: float, n_seeds: int) -> str:
+    """``tau_steep`` with its jackknife error for reports; says why when there is no error: one seed,
+    or a delete-one-seed ensemble in which alpha does not stay above alpha_min + delta (the rise is
+    then not persistent without that seed, and the jackknife is undefined)."""
+    if not math.isfinite(ts):
+        return "none seen"
+    if math.isfinite(err):
+        return f"{format_value(ts)} +- {format_value(ts * err, '.2g')}"
+    if n_seeds < 2:
+        return f"{format_value(ts)} (one seed: no error)"
+    return f"{format_value(ts)} (no error: without one of the seeds the rise is not persistent)"
+
+
 def _weighted_line(x: np.ndarray, y: np.ndarray, err: np.ndarray) -> tuple[float, float, float, float]:
     """Least squares ``y = a + b x`` (``numpy.polyfit``) with weights 1/err when every point has an
     error (covariance from the errors: with two points, the errors propagated through the line),
@@ -280,9 +293,9 @@ class FiniteSize(Analysis):
         ts = self.case_value("tau_steep", case)
         if ts is None:
             return []
-        ts = float(ts)
-        err = float(self.case_value("tau_steep_err", case))
-        value = f"{format_value(ts)} +- {format_value(ts * err, '.2g')}" if math.isfinite(ts) else "none seen"
+        value = format_onset(
+            float(ts), float(self.case_value("tau_steep_err", case)), int(self.case_value("n_seeds", case))
+        )
         amin = float(self.case_value("alpha_min", case))
         return [
             (f"steepening onset tau_steep (alpha > alpha_min + {self.delta:g})", value, "-"),

@@ -11,7 +11,7 @@ import xarray as xr
 
 from study.analysis import ANALYSES
 from study.analysis.campaign import AnalysisOptions
-from study.analysis.finite_size import NEEDS_SIZES, FiniteSize, box_length_d, steepening_onset
+from study.analysis.finite_size import NEEDS_SIZES, FiniteSize, box_length_d, format_onset, steepening_onset
 from study.hydro import critical_wavelength
 
 TAU = np.concatenate([[0.0], np.geomspace(0.01, 4000.0, 80)])
@@ -161,3 +161,18 @@ def test_cases_are_sorted_once_r_falling_then_n_rising():
     for (r, _nu), tr in fs.trends.items():
         assert tr["n_particles"] == [10000, 40000, 90000]
         assert tr["box_length"] == [float(d["box_length"]) for c, d in fs.by_size if c["restitution"] == r]
+
+
+def test_onset_without_an_error_says_why():
+    # a case of one seed has no jackknife; with several seeds a NaN error means that a delete-one-seed
+    # ensemble shows no persistent rise (the 99856 case of jobs/finite_size/large/report.md)
+    assert format_onset(207.0, 0.1, 4) == "207 +- 21"
+    assert format_onset(207.0, math.nan, 1) == "207 (one seed: no error)"
+    assert "not persistent" in format_onset(207.0, math.nan, 4)
+    assert format_onset(math.nan, math.nan, 4) == "none seen"
+    ds = ensemble([10000, 40000], seeds=1)
+    fs = FiniteSize().compute(ds)
+    for case, d in fs.per_case:
+        assert math.isfinite(float(d["tau_steep"])) and math.isnan(float(d["tau_steep_err"]))
+        (onset, _amin) = fs.summary_rows(case)
+        assert onset[1].endswith("(one seed: no error)")
