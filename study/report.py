@@ -546,56 +546,42 @@ def _structure_snapshot_figures(
     """Snapshots coloured by |psi6| (spheres: a slab coloured by q6) and the coarse-grained velocity
     field, one run per restitution."""
     for rv, path in _snapshot_runs(directory, ds):
+        run = f"run `{path.stem[:12]}`"
         if dimension == 3:
-            fig = _psi6_snapshot_figure(path, f"q6: r = {rv:g}, run {path.stem[:12]}")
-            if fig is not None:
-                name = f"snapshots_q6_r{rv:g}.png"
-                plots.save(fig, out / name)
-                figures.append(
-                    (
-                        name,
-                        f"Spheres of the slab |z - L/2| < d coloured by q6 (r = {rv:g}, run "
-                        f"`{path.stem[:12]}`) at the taus of Fig. 1; grey: fewer neighbours within the "
-                        "cutoff than the order probe's min_neighbours (q6 of a few bonds is large and "
-                        "says little).",
-                    )
-                )
-            fig = _flow_field_figure(path, f"flow field (plane z = L/2): r = {rv:g}, run {path.stem[:12]}")
-            if fig is not None:
-                name = f"flow_field_r{rv:g}.png"
-                plots.save(fig, out / name)
-                figures.append(
-                    (
-                        name,
-                        f"Coarse-grained velocity field in the plane of boxes at z = L/2 (r = {rv:g}, run "
-                        f"`{path.stem[:12]}`): the z component of the vorticity in units of its rms "
-                        "(colour) and the in-plane velocity averaged over blocks of boxes (arrows).",
-                    )
-                )
-            continue
-        fig = _psi6_snapshot_figure(path, f"|psi6|: r = {rv:g}, run {path.stem[:12]}")
-        if fig is not None:
-            name = f"snapshots_psi6_r{rv:g}.png"
-            plots.save(fig, out / name)
-            figures.append(
-                (
-                    name,
-                    f"Disks coloured by |psi6| (r = {rv:g}, run `{path.stem[:12]}`) at the taus of Fig. 1; "
-                    "grey: fewer neighbours than the order probe's min_neighbours (the |psi6| of a disk "
-                    "with one neighbour is 1 and says nothing about order).",
-                )
+            order = (
+                f"q6: r = {rv:g}, run {path.stem[:12]}",
+                f"snapshots_q6_r{rv:g}.png",
+                f"Spheres of the slab |z - L/2| < d coloured by q6 (r = {rv:g}, {run}) at the taus of "
+                "Fig. 1; grey: fewer neighbours within the cutoff than the order probe's min_neighbours "
+                "(q6 of a few bonds is large and says little).",
             )
-        fig = _flow_field_figure(path, f"flow field: r = {rv:g}, run {path.stem[:12]}")
-        if fig is not None:
-            name = f"flow_field_r{rv:g}.png"
-            plots.save(fig, out / name)
-            figures.append(
-                (
-                    name,
-                    f"Coarse-grained velocity field (r = {rv:g}, run `{path.stem[:12]}`): vorticity in units "
-                    "of its rms (colour) and the velocity averaged over blocks of boxes (arrows).",
-                )
+            flow = (
+                f"flow field (plane z = L/2): r = {rv:g}, run {path.stem[:12]}",
+                f"Coarse-grained velocity field in the plane of boxes at z = L/2 (r = {rv:g}, {run}): "
+                "the z component of the vorticity in units of its rms (colour) and the in-plane velocity "
+                "averaged over blocks of boxes (arrows).",
             )
+        else:
+            order = (
+                f"|psi6|: r = {rv:g}, run {path.stem[:12]}",
+                f"snapshots_psi6_r{rv:g}.png",
+                f"Disks coloured by |psi6| (r = {rv:g}, {run}) at the taus of Fig. 1; grey: fewer "
+                "neighbours than the order probe's min_neighbours (the |psi6| of a disk with one "
+                "neighbour is 1 and says nothing about order).",
+            )
+            flow = (
+                f"flow field: r = {rv:g}, run {path.stem[:12]}",
+                f"Coarse-grained velocity field (r = {rv:g}, {run}): vorticity in units of its rms "
+                "(colour) and the velocity averaged over blocks of boxes (arrows).",
+            )
+        made = (
+            (_psi6_snapshot_figure(path, order[0]), order[1], order[2]),
+            (_flow_field_figure(path, flow[0]), f"flow_field_r{rv:g}.png", flow[1]),
+        )
+        for fig, name, caption in made:
+            if fig is not None:
+                plots.save(fig, out / name)
+                figures.append((name, caption))
     return []
 
 
