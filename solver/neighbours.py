@@ -452,6 +452,13 @@ def cluster_sizes(x, L, diam, S):
 #: against the half disc's 1.57 (fewer distances for nothing; measured in docs/benchmarks.md).
 RDF_SPLIT = 2
 
+#: Unsigned zero and one for the indices of the rdf sweep's inner loops: numba indexes an array with a
+#: signed integer through a negative-index fix-up (a sign test, a mask and an add per access; the
+#: compiler cannot prove the compaction counters non-negative), with an unsigned one directly. The
+#: sweep is about 20 % faster (docs/performance-notes.md, session 9); the indices are the same.
+U0 = np.uint64(0)
+U1 = np.uint64(1)
+
 
 @njit(**JIT)
 def pair_counts(x, L, edges):
@@ -560,6 +567,15 @@ def _rdf_sweep(x, L, edges, k, diam, poly, f):
     # d); every other image is farther than L - (k + 1) w >= k w >= edges[-1] (w the cell side)
     rsx = np.empty(2 * k + 2)
     rsy = np.empty(2 * k + 2)
+    rdy = np.empty(2 * k + 2, dtype=np.int64)  # the row offset of each range
+    # only the rows up to kb cells on can hold a bond (|floor(u) - floor(v)| <= floor(|u - v|) + 1
+    # for the cell coordinates u = y / w, with a margin for the rounding of the division): the
+    # other ranges skip the compaction of the bonds (with cells of 2.5 d and a cutoff of 1.1 d, the
+    # second row of five cells, 40 % of the distances)
+    w = L / nc
+    kb = k
+    if fuse:
+        kb = min(k, int(cut0 / w * (1.0 + 1e-9)) + 1)
     for cy in range(nc):
         row = cy * nc
         for cx in range(nc):
@@ -574,6 +590,7 @@ def _rdf_sweep(x, L, edges, k, diam, poly, f):
                 rhi[nr] = start[row + cx + k - nc + 1]
                 rsx[nr] = L
                 rsy[nr] = 0.0
+                rdy[nr] = 0
                 nr += 1
             # rows cy + 1 .. cy + k: cells cx - k .. cx + k
             for dy in range(1, k + 1):
@@ -590,6 +607,7 @@ def _rdf_sweep(x, L, edges, k, diam, poly, f):
                     rhi[nr] = start[r0 + nc]
                     rsx[nr] = -L
                     rsy[nr] = sy
+                    rdy[nr] = dy
                     nr += 1
                     lo = 0
                 if hi >= nc:
@@ -597,18 +615,20 @@ def _rdf_sweep(x, L, edges, k, diam, poly, f):
                     rhi[nr] = start[r0 + hi - nc + 1]
                     rsx[nr] = L
                     rsy[nr] = sy
+                    rdy[nr] = dy
                     nr += 1
                     hi = nc - 1
                 rlo[nr] = start[r0 + lo]
                 rhi[nr] = start[r0 + hi + 1]
                 rsx[nr] = 0.0
                 rsy[nr] = sy
+                rdy[nr] = dy
                 nr += 1
             for a in range(start[c], start[c + 1]):
                 xa = xs[a]
                 ya = ys[a]
-                m = 0
-                mb = 0
+                m = U0
+                mb = U0
                 for q in range(-1, nr):
                     if q < 0:
                         b0 = a + 1
@@ -619,34 +639,35 @@ def _rdf_sweep(x, L, edges, k, diam, poly, f):
                         b1 = rhi[q]
                         sx = rsx[q]
                         sy = rsy[q]
-                    # squared distances first (a branch-free loop), then the bins
-                    if fuse:  # and the partners within the cluster cutoff (all of them if poly)
-                        for b in range(b0, b1):
+                    # squared distances first (a branch-free loop, unsigned indices), then the bins
+                    if fuse and (q < 0 or rdy[q] <= kb):  # and the partners within the cutoff
+                        for b in range(np.uint64(b0), np.uint64(b1)):
                             dx = (xs[b] - xa) + sx
                             dy = (ys[b] - ya) + sy
                             r2 = dx * dx + dy * dy
                             buf[m] = r2
-                            m += 1 if r2 <= hi2 else 0
+                            m += U1 if r2 <= hi2 else U0
                             bbuf[mb] = b
                             dbuf[mb] = r2
-                            mb += 1 if r2 < cut02 else 0
+                            mb += U1 if r2 < cut02 else U0
                     else:
-                        for b in range(b0, b1):
+                        for b in range(np.uint64(b0), np.uint64(b1)):
                             dx = (xs[b] - xa) + sx
                             dy = (ys[b] - ya) + sy
                             r2 = dx * dx + dy * dy
                             buf[m] = r2
-                            m += 1 if r2 <= hi2 else 0
+                            m += U1 if r2 <= hi2 else U0
                 # every distance gets a slot, without a data-dependent branch (half of them are
-                # beyond edges[-1]): slot s holds ext[s] < r^2 <= ext[s + 1]
+                # beyond edges[-1]): slot s holds ext[s] < r^2 <= ext[s + 1] (s >= 1 while
+                # ext[s] >= r^2, as ext[0] = -inf: the unsigned s never goes below 0)
                 for j in range(m):
                     r2 = buf[j]
-                    s = int((math.sqrt(r2) - e0) * inv_dr) + 1
-                    s = min(max(s, 0), nb + 1)
+                    si = int((math.sqrt(r2) - e0) * inv_dr) + 1
+                    s = np.uint64(min(max(si, 0), nb + 1))
                     while ext[s] >= r2:  # exact: r^2 against the squared edges only
-                        s -= 1
-                    while ext[s + 1] < r2:
-                        s += 1
+                        s -= U1
+                    while ext[s + U1] < r2:
+                        s += U1
                     slots[s] += 1
                 if fuse:
                     for j in range(mb):
