@@ -929,7 +929,7 @@ def bond_order_sweep(x, L, rcut):
                         b1 = rhi[q]
                         ex = rsx[q]
                         ey = 0.0 if q < own_ranges else sy
-                    for b in range(b0, b1):
+                    for b in range(np.uint64(b0), np.uint64(b1)):  # unsigned: no index fix-up
                         dx = (xs[b] - xa) + ex
                         dy = (ys[b] - ya) + ey
                         q2 = dx * dx + dy * dy
