@@ -522,7 +522,12 @@ def _rdf_sweep(x, L, edges, k, diam, poly, f):
     ``diam`` (N,) in particle order or ``diam[:1]``) on the squared distances the rdf computes
     (``dx = (x_b - x_a) + s_x`` with the range's image, as there); needs ``f max(d) <= edges[-1]``,
     so that every bond is among the distances the rdf keeps, and every pair is visited once: the
-    bonds, hence the clusters, are those of :func:`_cluster_roots`."""
+    bonds, hence the clusters, are those of :func:`_cluster_roots`.
+
+    The particles of a cell go two at a time through the same ranges (one load of a partner for two
+    distances); the bonds are compacted only in the rows of cells that can hold one; the inner loops
+    index with unsigned integers (:data:`U0`). The union-find keeps the smaller root, so the roots,
+    hence the sizes and their order, do not depend on the order of the joins."""
     n = x.shape[0]
     nb = edges.shape[0] - 1
     e2 = edges * edges
@@ -536,10 +541,12 @@ def _rdf_sweep(x, L, edges, k, diam, poly, f):
     for a in range(n):
         xs[a] = x[order[a], 0]
         ys[a] = x[order[a], 1]
-    buf = np.empty(n)
+    buf = np.empty(2 * n + 2)
     fuse = f > 0.0
     bbuf = np.empty(n if fuse else 1, dtype=np.int64)
     dbuf = np.empty(n if fuse else 1)
+    bbuf2 = np.empty(n if fuse else 1, dtype=np.int64)
+    dbuf2 = np.empty(n if fuse else 1)
     parent = np.arange(n if fuse else 0)
     ds = np.empty(n if fuse and poly else 1)
     if fuse and poly:
@@ -624,39 +631,105 @@ def _rdf_sweep(x, L, edges, k, diam, poly, f):
                 rsy[nr] = sy
                 rdy[nr] = dy
                 nr += 1
-            for a in range(start[c], start[c + 1]):
+            # the particles of the cell two at a time (a, a2 = a + 1): both meet the same partners
+            # from a + 2 on (a2 is a's first), so one load of each partner serves two distances and
+            # each range's loop runs once for two particles (a last odd one goes alone)
+            a = start[c]
+            a_end = start[c + 1]
+            while a < a_end:
+                two = a + 1 < a_end
+                a2 = a + 1
                 xa = xs[a]
                 ya = ys[a]
                 m = U0
                 mb = U0
-                for q in range(-1, nr):
-                    if q < 0:
-                        b0 = a + 1
-                        b1 = own_end
-                        sx = sy = 0.0
-                    else:
-                        b0 = rlo[q]
-                        b1 = rhi[q]
-                        sx = rsx[q]
-                        sy = rsy[q]
-                    # squared distances first (a branch-free loop, unsigned indices), then the bins
-                    if fuse and (q < 0 or rdy[q] <= kb):  # and the partners within the cutoff
-                        for b in range(np.uint64(b0), np.uint64(b1)):
-                            dx = (xs[b] - xa) + sx
-                            dy = (ys[b] - ya) + sy
-                            r2 = dx * dx + dy * dy
-                            buf[m] = r2
-                            m += U1 if r2 <= hi2 else U0
-                            bbuf[mb] = b
-                            dbuf[mb] = r2
-                            mb += U1 if r2 < cut02 else U0
-                    else:
-                        for b in range(np.uint64(b0), np.uint64(b1)):
-                            dx = (xs[b] - xa) + sx
-                            dy = (ys[b] - ya) + sy
-                            r2 = dx * dx + dy * dy
-                            buf[m] = r2
-                            m += U1 if r2 <= hi2 else U0
+                mb2 = U0
+                if two:
+                    xa2 = xs[a2]
+                    ya2 = ys[a2]
+                    dx = (xs[a2] - xa) + 0.0  # the pair (a, a2): the own range's image (0, 0)
+                    dy = (ys[a2] - ya) + 0.0
+                    r2 = dx * dx + dy * dy
+                    buf[m] = r2
+                    m += U1 if r2 <= hi2 else U0
+                    bbuf[mb] = a2
+                    dbuf[mb] = r2
+                    mb += U1 if (fuse and r2 < cut02) else U0
+                    for q in range(-1, nr):
+                        if q < 0:
+                            b0 = a + 2
+                            b1 = own_end
+                            sx = sy = 0.0
+                        else:
+                            b0 = rlo[q]
+                            b1 = rhi[q]
+                            sx = rsx[q]
+                            sy = rsy[q]
+                        if b0 >= b1:
+                            continue
+                        # squared distances first (branch-free, unsigned indices), then the bins
+                        if fuse and (q < 0 or rdy[q] <= kb):  # and the partners within the cutoff
+                            for b in range(np.uint64(b0), np.uint64(b1)):
+                                xb = xs[b]
+                                yb = ys[b]
+                                dx = (xb - xa) + sx
+                                dy = (yb - ya) + sy
+                                r2 = dx * dx + dy * dy
+                                dx2 = (xb - xa2) + sx
+                                dy2 = (yb - ya2) + sy
+                                r22 = dx2 * dx2 + dy2 * dy2
+                                buf[m] = r2
+                                m += U1 if r2 <= hi2 else U0
+                                buf[m] = r22
+                                m += U1 if r22 <= hi2 else U0
+                                bbuf[mb] = b
+                                dbuf[mb] = r2
+                                mb += U1 if r2 < cut02 else U0
+                                bbuf2[mb2] = b
+                                dbuf2[mb2] = r22
+                                mb2 += U1 if r22 < cut02 else U0
+                        else:
+                            for b in range(np.uint64(b0), np.uint64(b1)):
+                                xb = xs[b]
+                                yb = ys[b]
+                                dx = (xb - xa) + sx
+                                dy = (yb - ya) + sy
+                                r2 = dx * dx + dy * dy
+                                dx2 = (xb - xa2) + sx
+                                dy2 = (yb - ya2) + sy
+                                r22 = dx2 * dx2 + dy2 * dy2
+                                buf[m] = r2
+                                m += U1 if r2 <= hi2 else U0
+                                buf[m] = r22
+                                m += U1 if r22 <= hi2 else U0
+                else:
+                    for q in range(-1, nr):
+                        if q < 0:
+                            b0 = a + 1
+                            b1 = own_end
+                            sx = sy = 0.0
+                        else:
+                            b0 = rlo[q]
+                            b1 = rhi[q]
+                            sx = rsx[q]
+                            sy = rsy[q]
+                        if fuse and (q < 0 or rdy[q] <= kb):
+                            for b in range(np.uint64(b0), np.uint64(b1)):
+                                dx = (xs[b] - xa) + sx
+                                dy = (ys[b] - ya) + sy
+                                r2 = dx * dx + dy * dy
+                                buf[m] = r2
+                                m += U1 if r2 <= hi2 else U0
+                                bbuf[mb] = b
+                                dbuf[mb] = r2
+                                mb += U1 if r2 < cut02 else U0
+                        else:
+                            for b in range(np.uint64(b0), np.uint64(b1)):
+                                dx = (xs[b] - xa) + sx
+                                dy = (ys[b] - ya) + sy
+                                r2 = dx * dx + dy * dy
+                                buf[m] = r2
+                                m += U1 if r2 <= hi2 else U0
                 # every distance gets a slot, without a data-dependent branch (half of them are
                 # beyond edges[-1]): slot s holds ext[s] < r^2 <= ext[s + 1] (s >= 1 while
                 # ext[s] >= r^2, as ext[0] = -inf: the unsigned s never goes below 0)
@@ -669,22 +742,28 @@ def _rdf_sweep(x, L, edges, k, diam, poly, f):
                     while ext[s + U1] < r2:
                         s += U1
                     slots[s] += 1
-                if fuse:
-                    for j in range(mb):
-                        b = bbuf[j]
-                        if poly:
-                            cut = f * (0.5 * (ds[a] + ds[b]))
-                            bond = dbuf[j] < cut * cut
-                        else:
-                            bond = True
-                        if bond:
-                            ri = _find(parent, a)
-                            rj = _find(parent, b)
-                            if ri != rj:
-                                if ri < rj:
-                                    parent[rj] = ri
-                                else:
-                                    parent[ri] = rj
+                if fuse:  # the bonds of a, then of a2 (the union-find roots do not depend on it)
+                    for t in range(2 if two else 1):
+                        aa = a if t == 0 else a2
+                        nbd = mb if t == 0 else mb2
+                        bbt = bbuf if t == 0 else bbuf2
+                        dbt = dbuf if t == 0 else dbuf2
+                        for j in range(nbd):
+                            b = bbt[j]
+                            if poly:
+                                cut = f * (0.5 * (ds[aa] + ds[b]))
+                                bond = dbt[j] < cut * cut
+                            else:
+                                bond = True
+                            if bond:
+                                ri = _find(parent, aa)
+                                rj = _find(parent, b)
+                                if ri != rj:
+                                    if ri < rj:
+                                        parent[rj] = ri
+                                    else:
+                                        parent[ri] = rj
+                a += 2 if two else 1
     for b in range(nb):
         counts[b] = slots[b + 1]
     if not fuse:
