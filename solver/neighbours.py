@@ -511,6 +511,35 @@ def _pair_counts_rows(x, L, edges, k):
     return _rdf_sweep(x, L, edges, k, np.empty(1), False, 0.0)[0]
 
 
+#: The rdf sweep's table over r^2 has cells of the smallest spacing of the squared edges (so that a
+#: cell holds at most one edge and one comparison corrects the table's guess), at most
+#: ``RDF_TABLE_PER_BIN`` cells per bin (a fine grid from r = 0 would be large; the comparisons keep
+#: the bins exact with any cell size). Measured in docs/performance-notes.md (session 9).
+RDF_TABLE_PER_BIN = 8
+
+
+@njit(**JIT)
+def _r2_slot_table(ext, hi2):
+    """``(tab, inv_h)``: ``tab[t]`` is the slot (``ext[s] < r^2 <= ext[s + 1]``) of ``r^2 = t / inv_h``,
+    for ``t`` up to ``hi2 * inv_h`` (``ext`` the squared edges between -inf and +inf, ``hi2`` the last
+    edge squared). A distance ``r^2`` in ``[t h, (t + 1) h)`` has the slot ``tab[t]`` or, past the one
+    edge the cell may hold, the next; the caller checks against ``ext`` either way."""
+    nb = ext.shape[0] - 3
+    gap = np.inf
+    for b in range(2, nb + 2):
+        gap = min(gap, ext[b] - ext[b - 1])
+    inv_h = min(1.0 / gap, (RDF_TABLE_PER_BIN * nb + 64) / hi2)
+    ntab = int(hi2 * inv_h) + 3
+    tab = np.empty(ntab, dtype=np.uint64)
+    s = 0
+    for t in range(ntab):
+        r2 = t / inv_h
+        while s < nb + 1 and ext[s + 1] < r2:
+            s += 1
+        tab[t] = s
+    return tab, inv_h
+
+
 @njit(**JIT)
 def _rdf_sweep(x, L, edges, k, diam, poly, f):
     """The sweep of :func:`_pair_counts_rows`; with ``f > 0`` it also joins the clusters of cutoff
@@ -526,14 +555,14 @@ def _rdf_sweep(x, L, edges, k, diam, poly, f):
 
     The particles of a cell go two at a time through the same ranges (one load of a partner for two
     distances); the bonds are compacted only in the rows of cells that can hold one; the inner loops
-    index with unsigned integers (:data:`U0`). The union-find keeps the smaller root, so the roots,
-    hence the sizes and their order, do not depend on the order of the joins."""
+    index with unsigned integers (:data:`U0`); a distance's bin comes from a table over r^2
+    (:func:`_r2_slot_table`, no square root), checked against the squared edges. The union-find
+    keeps the smaller root, so the roots, hence the sizes and their order, do not depend on the
+    order of the joins."""
     n = x.shape[0]
     nb = edges.shape[0] - 1
     e2 = edges * edges
     hi2 = e2[nb]
-    e0 = edges[0]
-    inv_dr = nb / (edges[nb] - edges[0])
     counts = np.zeros(nb, dtype=np.int64)
     nc, start, order = cell_list(x, L, edges[nb] / k)
     xs = np.empty(n)
@@ -565,6 +594,7 @@ def _rdf_sweep(x, L, edges, k, diam, poly, f):
     ext[1 : nb + 2] = e2
     ext[nb + 2] = np.inf
     slots = np.zeros(nb + 2, dtype=np.int64)
+    tab, inv_h = _r2_slot_table(ext, hi2)
     # ranges [rlo, rhi) of the cell-sorted arrays met by every particle of a cell (the own row's
     # first range starts after the particle itself and is handled apart)
     rlo = np.empty(2 * k + 2, dtype=np.int64)
@@ -730,13 +760,14 @@ def _rdf_sweep(x, L, edges, k, diam, poly, f):
                                 r2 = dx * dx + dy * dy
                                 buf[m] = r2
                                 m += U1 if r2 <= hi2 else U0
-                # every distance gets a slot, without a data-dependent branch (half of them are
-                # beyond edges[-1]): slot s holds ext[s] < r^2 <= ext[s + 1] (s >= 1 while
-                # ext[s] >= r^2, as ext[0] = -inf: the unsigned s never goes below 0)
+                # every distance within edges[-1] gets its slot: slot s holds ext[s] < r^2 <=
+                # ext[s + 1], guessed from the table over r^2 (no square root) and corrected by
+                # comparisons with the squared edges only, so exact (s >= 1 while ext[s] >= r^2, as
+                # ext[0] = -inf: the unsigned s never goes below 0)
                 for j in range(m):
-                    r2 = buf[j]
-                    si = int((math.sqrt(r2) - e0) * inv_dr) + 1
-                    s = np.uint64(min(max(si, 0), nb + 1))
+                    r2 = buf[j]  # 0 <= r2 <= hi2 (NaN fails the compaction's test)
+                    s = tab[np.uint64(r2 * inv_h)]
+                    s += U1 if ext[s + U1] < r2 else U0  # at most one edge in a table cell: done
                     while ext[s] >= r2:  # exact: r^2 against the squared edges only
                         s -= U1
                     while ext[s + U1] < r2:

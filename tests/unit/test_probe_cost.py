@@ -93,6 +93,33 @@ def test_pair_counts_of_the_row_ranges_on_a_cooled_state_and_a_lattice(cooled):
     assert np.array_equal(nb.pair_counts(g, 30.0, e), nb.ckdtree_pair_counts(g, 30.0, e))
 
 
+@pytest.mark.parametrize(
+    "edges",
+    [
+        np.array([0.0, 0.3, 0.31, 0.5, 1.0, 1.0 + 1e-12, 2.0, 2.0 + 1e-9, 3.0]),  # r = 0, near-equal edges
+        np.geomspace(0.05, 3.0, 60),  # uneven widths: a table cell of the smallest spacing
+        np.linspace(0.0, 3.0, 301),  # from r = 0: the table capped at RDF_TABLE_PER_BIN cells per bin
+    ],
+)
+def test_rdf_bins_from_the_r2_table_are_scipys(edges):
+    """The sweep's bins come from a table over r^2, corrected against the squared edges: the counts
+    of scipy's cKDTree for any edges (uneven, from 0, pairs exactly on an edge of a lattice)."""
+    rng = np.random.default_rng(5)
+    L = 30.0
+    x = rng.uniform(0, L, (3000, 2))
+    assert np.array_equal(nb.pair_counts(x, L, edges), nb.ckdtree_pair_counts(x, L, edges))
+    g = np.stack(np.meshgrid(np.arange(30.0), np.arange(30.0)), -1).reshape(-1, 2) * 0.5
+    ge = np.unique(np.concatenate([edges, np.sqrt(np.arange(1, 36)) * 0.5]))
+    ge = ge[ge <= 3.0]
+    assert np.array_equal(nb.pair_counts(g, 15.0, ge), nb.ckdtree_pair_counts(g, 15.0, ge))
+    ext = np.concatenate([[-np.inf], edges**2, [np.inf]])
+    tab, inv_h = nb._r2_slot_table(ext, float(edges[-1] ** 2))
+    assert tab.size <= nb.RDF_TABLE_PER_BIN * (edges.size - 1) + 67
+    r2 = np.arange(tab.size) / inv_h
+    s = tab.astype(np.int64)
+    assert np.all(ext[s] < r2) and np.all(r2 <= ext[s + 1])
+
+
 @pytest.mark.parametrize("poly", [False, True])
 def test_fused_cluster_sweep_finds_the_pair_list_clusters(cooled, poly):
     scene, sim = cooled
