@@ -1,10 +1,10 @@
 """Time per sample of the sample probes, before (scipy) and after (numba cell-list kernels).
 
     python benchmarks/bench_probe_kernels.py [--n 10000 100000 1000000] [--reps 3] [--cache DIR]
-        [--freud]
+        [--freud] [--r 0.6] [--tau 100]
 
-States are real cooled states: N disks at nu = 0.25, r = 0.6, tc = 1e-5 s, equilibrated for 10
-collisions per particle, then cooled to tau = 100 (clusters formed; cached as .npz in --cache).
+States are real cooled states: N disks at nu = 0.25, r = 0.6 (--r), tc = 1e-5 s, equilibrated for 10
+collisions per particle, then cooled to tau = 100 (--tau; clusters formed; cached as .npz in --cache).
 For each N the script checks that the kernels give the same integers as the scipy code they replace
 (cluster sizes at S = 0.05, 0.1, 0.2 and rdf pair counts) and prints the median CPU time of one
 sample (the first call, which pays imports and compilation, is not timed). With --freud it also
@@ -76,6 +76,8 @@ def main(argv=None) -> int:
     ap.add_argument("--reps", type=int, default=3)
     ap.add_argument("--cache", type=Path, default=Path("/tmp/coolgas-bench-states"))
     ap.add_argument("--freud", action="store_true", help="also time freud-analysis (one thread)")
+    ap.add_argument("--r", type=float, default=0.6, help="restitution of the cooled state (default 0.6)")
+    ap.add_argument("--tau", type=float, default=100.0, help="tau of the cooled state (default 100)")
     args = ap.parse_args(argv)
 
     from solver import neighbours as nb
@@ -84,7 +86,7 @@ def main(argv=None) -> int:
     print("| N | probe | before (scipy) ms | after ms | speed-up | identical |")
     print("|---|---|---|---|---|---|")
     for n in args.n:
-        scene, sim = cooled_state(n, args.cache)
+        scene, sim = cooled_state(n, args.cache, tau=args.tau, r=args.r)
         L = scene.box_length
         d = scene.diameter_array()
         x = np.mod(sim.positions, L)
