@@ -150,6 +150,9 @@ def test_rdf_sweep_with_clusters_gives_the_pair_counts_and_the_clusters(cooled, 
         (sim.positions, L, d * (0.5 + 0.02 * np.arange(226))),
         (nb.wrapped(blobs, L), L, d * (0.5 + 0.02 * np.arange(226))),
         (g, 33.0 * d, d * np.arange(0.5, 5.01, 0.275)),
+        # cells of about r_max / 2 = 1.0 d: a cutoff above the cell side makes both rows of the
+        # sweep hold bonds (kb = k), one at or below it only the first
+        (sim.positions, L, d * np.linspace(0.5, 2.0, 31)),
     ]
     for x, box, edges in cases:
         diam = np.full(x.shape[0], d)
