@@ -958,7 +958,8 @@ def bond_order_sweep(x, L, rcut):
     cell in its place). A sum ``psi6(j)`` only receives the bonds of disk j, and these come in the
     order of the pair list (the disks of a cell one after the other, each with its later partners in
     stencil order; a disk of another cell once per disk of this one): every sum sees the same terms
-    in the same order as in :func:`bond_order`, the same bits. Each range carries its periodic image
+    in the same order as in :func:`bond_order`, the same bits (also with the disks of a cell taken two
+    at a time, one load of a partner for two distances). Each range carries its periodic image
     ``(sx, sy)`` in ``{-L, 0, L}``: for a pair within ``rcut`` it is the image of :func:`_min_image`
     (the same operation, ``d + L``, ``d - L`` or ``d``; any other image is farther than
     ``L - 2 w >= w >= rcut``). Boxes of fewer than 3 cells a side: :func:`_bond_order_stencil_sweep`.
@@ -1025,9 +1026,89 @@ def bond_order_sweep(x, L, rcut):
                 rhi[nr] = start[r0 + cx + 2]
                 rsx[nr] = 0.0
                 nr += 1
-            for a in range(start[c], start[c + 1]):
+            # the disks of the cell two at a time (a, a2 = a + 1), a last odd one alone: both meet
+            # the partners from a + 2 on in the same ranges (a2 is a's first partner). Every sum
+            # still receives its terms in the order of the pair list: a's from (a, a2) on, a2's
+            # from (a, a2) then its own partners in order, a partner b's from a before a2
+            a = start[c]
+            a_end = start[c + 1]
+            while a < a_end:
                 xa = xs[a]
                 ya = ys[a]
+                if a + 1 < a_end:
+                    a2 = a + 1
+                    xa2 = xs[a2]
+                    ya2 = ys[a2]
+                    dx = (xs[a2] - xa) + 0.0
+                    dy = (ys[a2] - ya) + 0.0
+                    q2 = dx * dx + dy * dy
+                    if q2 <= r2 and q2 != 0.0:
+                        # exp(6 i theta) = ((dx + i dy)/r)^6, the arithmetic of bond_order
+                        p = dx * dx - dy * dy
+                        w = 2.0 * dx * dy
+                        u = p * p - w * w
+                        e = 2.0 * p * w
+                        r6 = q2 * q2 * q2
+                        c6 = (u * p - e * w) / r6
+                        s6 = (u * w + e * p) / r6
+                        sre[a] += c6
+                        sim[a] += s6
+                        sre[a2] += c6
+                        sim[a2] += s6
+                        snb[a] += 1
+                        snb[a2] += 1
+                    for q in range(-1, nr):
+                        if q < 0:
+                            b0 = a + 2
+                            b1 = own_end
+                            ex = 0.0
+                            ey = 0.0
+                        else:
+                            b0 = rlo[q]
+                            b1 = rhi[q]
+                            ex = rsx[q]
+                            ey = 0.0 if q < own_ranges else sy
+                        for b in range(np.uint64(b0), np.uint64(b1)):
+                            xb = xs[b]
+                            yb = ys[b]
+                            dx = (xb - xa) + ex
+                            dy = (yb - ya) + ey
+                            q2 = dx * dx + dy * dy
+                            if q2 <= r2 and q2 != 0.0:
+                                # exp(6 i theta) = ((dx + i dy)/r)^6, the arithmetic of bond_order
+                                p = dx * dx - dy * dy
+                                w = 2.0 * dx * dy
+                                u = p * p - w * w
+                                e = 2.0 * p * w
+                                r6 = q2 * q2 * q2
+                                c6 = (u * p - e * w) / r6
+                                s6 = (u * w + e * p) / r6
+                                sre[a] += c6
+                                sim[a] += s6
+                                sre[b] += c6
+                                sim[b] += s6
+                                snb[a] += 1
+                                snb[b] += 1
+                            dx = (xb - xa2) + ex
+                            dy = (yb - ya2) + ey
+                            q2 = dx * dx + dy * dy
+                            if q2 <= r2 and q2 != 0.0:
+                                # exp(6 i theta) = ((dx + i dy)/r)^6, the arithmetic of bond_order
+                                p = dx * dx - dy * dy
+                                w = 2.0 * dx * dy
+                                u = p * p - w * w
+                                e = 2.0 * p * w
+                                r6 = q2 * q2 * q2
+                                c6 = (u * p - e * w) / r6
+                                s6 = (u * w + e * p) / r6
+                                sre[a2] += c6
+                                sim[a2] += s6
+                                sre[b] += c6
+                                sim[b] += s6
+                                snb[a2] += 1
+                                snb[b] += 1
+                    a += 2
+                    continue
                 for q in range(-1, nr):
                     if q < 0:
                         b0 = a + 1
@@ -1039,7 +1120,7 @@ def bond_order_sweep(x, L, rcut):
                         b1 = rhi[q]
                         ex = rsx[q]
                         ey = 0.0 if q < own_ranges else sy
-                    for b in range(np.uint64(b0), np.uint64(b1)):  # unsigned: no index fix-up
+                    for b in range(np.uint64(b0), np.uint64(b1)):
                         dx = (xs[b] - xa) + ex
                         dy = (ys[b] - ya) + ey
                         q2 = dx * dx + dy * dy
@@ -1058,6 +1139,7 @@ def bond_order_sweep(x, L, rcut):
                             sim[b] += s6
                             snb[a] += 1
                             snb[b] += 1
+                a += 1
     re = np.zeros(n)
     im = np.zeros(n)
     nnb = np.zeros(n, dtype=np.int64)
