@@ -452,6 +452,13 @@ def cluster_sizes(x, L, diam, S):
 #: against the half disc's 1.57 (fewer distances for nothing; measured in docs/benchmarks.md).
 RDF_SPLIT = 2
 
+#: Unsigned zero and one for the indices of the rdf sweep's inner loops: numba indexes an array with a
+#: signed integer through a negative-index fix-up (a sign test, a mask and an add per access; the
+#: compiler cannot prove the compaction counters non-negative), with an unsigned one directly. The
+#: sweep is about 20 % faster (docs/performance-notes.md, session 9); the indices are the same.
+U0 = np.uint64(0)
+U1 = np.uint64(1)
+
 
 @njit(**JIT)
 def pair_counts(x, L, edges):
@@ -504,6 +511,35 @@ def _pair_counts_rows(x, L, edges, k):
     return _rdf_sweep(x, L, edges, k, np.empty(1), False, 0.0)[0]
 
 
+#: The rdf sweep's table over r^2 has cells of the smallest spacing of the squared edges (so that a
+#: cell holds at most one edge and one comparison corrects the table's guess), at most
+#: ``RDF_TABLE_PER_BIN`` cells per bin (a fine grid from r = 0 would be large; the comparisons keep
+#: the bins exact with any cell size). Measured in docs/performance-notes.md (session 9).
+RDF_TABLE_PER_BIN = 8
+
+
+@njit(**JIT)
+def _r2_slot_table(ext, hi2):
+    """``(tab, inv_h)``: ``tab[t]`` is the slot (``ext[s] < r^2 <= ext[s + 1]``) of ``r^2 = t / inv_h``,
+    for ``t`` up to ``hi2 * inv_h`` (``ext`` the squared edges between -inf and +inf, ``hi2`` the last
+    edge squared). A distance ``r^2`` in ``[t h, (t + 1) h)`` has the slot ``tab[t]`` or, past the one
+    edge the cell may hold, the next; the caller checks against ``ext`` either way."""
+    nb = ext.shape[0] - 3
+    gap = np.inf
+    for b in range(2, nb + 2):
+        gap = min(gap, ext[b] - ext[b - 1])
+    inv_h = min(1.0 / gap, (RDF_TABLE_PER_BIN * nb + 64) / hi2)
+    ntab = int(hi2 * inv_h) + 3
+    tab = np.empty(ntab, dtype=np.uint64)
+    s = 0
+    for t in range(ntab):
+        r2 = t / inv_h
+        while s < nb + 1 and ext[s + 1] < r2:
+            s += 1
+        tab[t] = s
+    return tab, inv_h
+
+
 @njit(**JIT)
 def _rdf_sweep(x, L, edges, k, diam, poly, f):
     """The sweep of :func:`_pair_counts_rows`; with ``f > 0`` it also joins the clusters of cutoff
@@ -515,13 +551,18 @@ def _rdf_sweep(x, L, edges, k, diam, poly, f):
     ``diam`` (N,) in particle order or ``diam[:1]``) on the squared distances the rdf computes
     (``dx = (x_b - x_a) + s_x`` with the range's image, as there); needs ``f max(d) <= edges[-1]``,
     so that every bond is among the distances the rdf keeps, and every pair is visited once: the
-    bonds, hence the clusters, are those of :func:`_cluster_roots`."""
+    bonds, hence the clusters, are those of :func:`_cluster_roots`.
+
+    The particles of a cell go two at a time through the same ranges (one load of a partner for two
+    distances); the bonds are compacted only in the rows of cells that can hold one; the inner loops
+    index with unsigned integers (:data:`U0`); a distance's bin comes from a table over r^2
+    (:func:`_r2_slot_table`, no square root), checked against the squared edges. The union-find
+    keeps the smaller root, so the roots, hence the sizes and their order, do not depend on the
+    order of the joins."""
     n = x.shape[0]
     nb = edges.shape[0] - 1
     e2 = edges * edges
     hi2 = e2[nb]
-    e0 = edges[0]
-    inv_dr = nb / (edges[nb] - edges[0])
     counts = np.zeros(nb, dtype=np.int64)
     nc, start, order = cell_list(x, L, edges[nb] / k)
     xs = np.empty(n)
@@ -529,10 +570,12 @@ def _rdf_sweep(x, L, edges, k, diam, poly, f):
     for a in range(n):
         xs[a] = x[order[a], 0]
         ys[a] = x[order[a], 1]
-    buf = np.empty(n)
+    buf = np.empty(2 * n + 2)
     fuse = f > 0.0
     bbuf = np.empty(n if fuse else 1, dtype=np.int64)
     dbuf = np.empty(n if fuse else 1)
+    bbuf2 = np.empty(n if fuse else 1, dtype=np.int64)
+    dbuf2 = np.empty(n if fuse else 1)
     parent = np.arange(n if fuse else 0)
     ds = np.empty(n if fuse and poly else 1)
     if fuse and poly:
@@ -551,6 +594,7 @@ def _rdf_sweep(x, L, edges, k, diam, poly, f):
     ext[1 : nb + 2] = e2
     ext[nb + 2] = np.inf
     slots = np.zeros(nb + 2, dtype=np.int64)
+    tab, inv_h = _r2_slot_table(ext, hi2)
     # ranges [rlo, rhi) of the cell-sorted arrays met by every particle of a cell (the own row's
     # first range starts after the particle itself and is handled apart)
     rlo = np.empty(2 * k + 2, dtype=np.int64)
@@ -560,6 +604,15 @@ def _rdf_sweep(x, L, edges, k, diam, poly, f):
     # d); every other image is farther than L - (k + 1) w >= k w >= edges[-1] (w the cell side)
     rsx = np.empty(2 * k + 2)
     rsy = np.empty(2 * k + 2)
+    rdy = np.empty(2 * k + 2, dtype=np.int64)  # the row offset of each range
+    # only the rows up to kb cells on can hold a bond (|floor(u) - floor(v)| <= floor(|u - v|) + 1
+    # for the cell coordinates u = y / w, with a margin for the rounding of the division): the
+    # other ranges skip the compaction of the bonds (with cells of 2.5 d and a cutoff of 1.1 d, the
+    # second row of five cells, 40 % of the distances)
+    w = L / nc
+    kb = k
+    if fuse:
+        kb = min(k, int(cut0 / w * (1.0 + 1e-9)) + 1)
     for cy in range(nc):
         row = cy * nc
         for cx in range(nc):
@@ -574,6 +627,7 @@ def _rdf_sweep(x, L, edges, k, diam, poly, f):
                 rhi[nr] = start[row + cx + k - nc + 1]
                 rsx[nr] = L
                 rsy[nr] = 0.0
+                rdy[nr] = 0
                 nr += 1
             # rows cy + 1 .. cy + k: cells cx - k .. cx + k
             for dy in range(1, k + 1):
@@ -590,6 +644,7 @@ def _rdf_sweep(x, L, edges, k, diam, poly, f):
                     rhi[nr] = start[r0 + nc]
                     rsx[nr] = -L
                     rsy[nr] = sy
+                    rdy[nr] = dy
                     nr += 1
                     lo = 0
                 if hi >= nc:
@@ -597,73 +652,149 @@ def _rdf_sweep(x, L, edges, k, diam, poly, f):
                     rhi[nr] = start[r0 + hi - nc + 1]
                     rsx[nr] = L
                     rsy[nr] = sy
+                    rdy[nr] = dy
                     nr += 1
                     hi = nc - 1
                 rlo[nr] = start[r0 + lo]
                 rhi[nr] = start[r0 + hi + 1]
                 rsx[nr] = 0.0
                 rsy[nr] = sy
+                rdy[nr] = dy
                 nr += 1
-            for a in range(start[c], start[c + 1]):
+            # the particles of the cell two at a time (a, a2 = a + 1): both meet the same partners
+            # from a + 2 on (a2 is a's first), so one load of each partner serves two distances and
+            # each range's loop runs once for two particles (a last odd one goes alone)
+            a = start[c]
+            a_end = start[c + 1]
+            while a < a_end:
+                two = a + 1 < a_end
+                a2 = a + 1
                 xa = xs[a]
                 ya = ys[a]
-                m = 0
-                mb = 0
-                for q in range(-1, nr):
-                    if q < 0:
-                        b0 = a + 1
-                        b1 = own_end
-                        sx = sy = 0.0
-                    else:
-                        b0 = rlo[q]
-                        b1 = rhi[q]
-                        sx = rsx[q]
-                        sy = rsy[q]
-                    # squared distances first (a branch-free loop), then the bins
-                    if fuse:  # and the partners within the cluster cutoff (all of them if poly)
-                        for b in range(b0, b1):
-                            dx = (xs[b] - xa) + sx
-                            dy = (ys[b] - ya) + sy
-                            r2 = dx * dx + dy * dy
-                            buf[m] = r2
-                            m += 1 if r2 <= hi2 else 0
-                            bbuf[mb] = b
-                            dbuf[mb] = r2
-                            mb += 1 if r2 < cut02 else 0
-                    else:
-                        for b in range(b0, b1):
-                            dx = (xs[b] - xa) + sx
-                            dy = (ys[b] - ya) + sy
-                            r2 = dx * dx + dy * dy
-                            buf[m] = r2
-                            m += 1 if r2 <= hi2 else 0
-                # every distance gets a slot, without a data-dependent branch (half of them are
-                # beyond edges[-1]): slot s holds ext[s] < r^2 <= ext[s + 1]
-                for j in range(m):
-                    r2 = buf[j]
-                    s = int((math.sqrt(r2) - e0) * inv_dr) + 1
-                    s = min(max(s, 0), nb + 1)
-                    while ext[s] >= r2:  # exact: r^2 against the squared edges only
-                        s -= 1
-                    while ext[s + 1] < r2:
-                        s += 1
-                    slots[s] += 1
-                if fuse:
-                    for j in range(mb):
-                        b = bbuf[j]
-                        if poly:
-                            cut = f * (0.5 * (ds[a] + ds[b]))
-                            bond = dbuf[j] < cut * cut
+                m = U0
+                mb = U0
+                mb2 = U0
+                if two:
+                    xa2 = xs[a2]
+                    ya2 = ys[a2]
+                    dx = (xs[a2] - xa) + 0.0  # the pair (a, a2): the own range's image (0, 0)
+                    dy = (ys[a2] - ya) + 0.0
+                    r2 = dx * dx + dy * dy
+                    buf[m] = r2
+                    m += U1 if r2 <= hi2 else U0
+                    bbuf[mb] = a2
+                    dbuf[mb] = r2
+                    mb += U1 if (fuse and r2 < cut02) else U0
+                    for q in range(-1, nr):
+                        if q < 0:
+                            b0 = a + 2
+                            b1 = own_end
+                            sx = sy = 0.0
                         else:
-                            bond = True
-                        if bond:
-                            ri = _find(parent, a)
-                            rj = _find(parent, b)
-                            if ri != rj:
-                                if ri < rj:
-                                    parent[rj] = ri
-                                else:
-                                    parent[ri] = rj
+                            b0 = rlo[q]
+                            b1 = rhi[q]
+                            sx = rsx[q]
+                            sy = rsy[q]
+                        if b0 >= b1:
+                            continue
+                        # squared distances first (branch-free, unsigned indices), then the bins
+                        if fuse and (q < 0 or rdy[q] <= kb):  # and the partners within the cutoff
+                            for b in range(np.uint64(b0), np.uint64(b1)):
+                                xb = xs[b]
+                                yb = ys[b]
+                                dx = (xb - xa) + sx
+                                dy = (yb - ya) + sy
+                                r2 = dx * dx + dy * dy
+                                dx2 = (xb - xa2) + sx
+                                dy2 = (yb - ya2) + sy
+                                r22 = dx2 * dx2 + dy2 * dy2
+                                buf[m] = r2
+                                m += U1 if r2 <= hi2 else U0
+                                buf[m] = r22
+                                m += U1 if r22 <= hi2 else U0
+                                bbuf[mb] = b
+                                dbuf[mb] = r2
+                                mb += U1 if r2 < cut02 else U0
+                                bbuf2[mb2] = b
+                                dbuf2[mb2] = r22
+                                mb2 += U1 if r22 < cut02 else U0
+                        else:
+                            for b in range(np.uint64(b0), np.uint64(b1)):
+                                xb = xs[b]
+                                yb = ys[b]
+                                dx = (xb - xa) + sx
+                                dy = (yb - ya) + sy
+                                r2 = dx * dx + dy * dy
+                                dx2 = (xb - xa2) + sx
+                                dy2 = (yb - ya2) + sy
+                                r22 = dx2 * dx2 + dy2 * dy2
+                                buf[m] = r2
+                                m += U1 if r2 <= hi2 else U0
+                                buf[m] = r22
+                                m += U1 if r22 <= hi2 else U0
+                else:
+                    for q in range(-1, nr):
+                        if q < 0:
+                            b0 = a + 1
+                            b1 = own_end
+                            sx = sy = 0.0
+                        else:
+                            b0 = rlo[q]
+                            b1 = rhi[q]
+                            sx = rsx[q]
+                            sy = rsy[q]
+                        if fuse and (q < 0 or rdy[q] <= kb):
+                            for b in range(np.uint64(b0), np.uint64(b1)):
+                                dx = (xs[b] - xa) + sx
+                                dy = (ys[b] - ya) + sy
+                                r2 = dx * dx + dy * dy
+                                buf[m] = r2
+                                m += U1 if r2 <= hi2 else U0
+                                bbuf[mb] = b
+                                dbuf[mb] = r2
+                                mb += U1 if r2 < cut02 else U0
+                        else:
+                            for b in range(np.uint64(b0), np.uint64(b1)):
+                                dx = (xs[b] - xa) + sx
+                                dy = (ys[b] - ya) + sy
+                                r2 = dx * dx + dy * dy
+                                buf[m] = r2
+                                m += U1 if r2 <= hi2 else U0
+                # every distance within edges[-1] gets its slot: slot s holds ext[s] < r^2 <=
+                # ext[s + 1], guessed from the table over r^2 (no square root) and corrected by
+                # comparisons with the squared edges only, so exact (s >= 1 while ext[s] >= r^2, as
+                # ext[0] = -inf: the unsigned s never goes below 0)
+                for j in range(m):
+                    r2 = buf[j]  # 0 <= r2 <= hi2 (NaN fails the compaction's test)
+                    s = tab[np.uint64(r2 * inv_h)]
+                    s += U1 if ext[s + U1] < r2 else U0  # at most one edge in a table cell: done
+                    while ext[s] >= r2:  # exact: r^2 against the squared edges only
+                        s -= U1
+                    while ext[s + U1] < r2:
+                        s += U1
+                    slots[s] += 1
+                if fuse:  # the bonds of a, then of a2 (the union-find roots do not depend on it)
+                    for t in range(2 if two else 1):
+                        aa = a if t == 0 else a2
+                        nbd = mb if t == 0 else mb2
+                        bbt = bbuf if t == 0 else bbuf2
+                        dbt = dbuf if t == 0 else dbuf2
+                        for j in range(nbd):
+                            b = bbt[j]
+                            if poly:
+                                cut = f * (0.5 * (ds[aa] + ds[b]))
+                                bond = dbt[j] < cut * cut
+                            else:
+                                bond = True
+                            if bond:
+                                ri = _find(parent, aa)
+                                rj = _find(parent, b)
+                                if ri != rj:
+                                    if ri < rj:
+                                        parent[rj] = ri
+                                    else:
+                                        parent[ri] = rj
+                a += 2 if two else 1
     for b in range(nb):
         counts[b] = slots[b + 1]
     if not fuse:
@@ -827,7 +958,8 @@ def bond_order_sweep(x, L, rcut):
     cell in its place). A sum ``psi6(j)`` only receives the bonds of disk j, and these come in the
     order of the pair list (the disks of a cell one after the other, each with its later partners in
     stencil order; a disk of another cell once per disk of this one): every sum sees the same terms
-    in the same order as in :func:`bond_order`, the same bits. Each range carries its periodic image
+    in the same order as in :func:`bond_order`, the same bits (also with the disks of a cell taken two
+    at a time, one load of a partner for two distances). Each range carries its periodic image
     ``(sx, sy)`` in ``{-L, 0, L}``: for a pair within ``rcut`` it is the image of :func:`_min_image`
     (the same operation, ``d + L``, ``d - L`` or ``d``; any other image is farther than
     ``L - 2 w >= w >= rcut``). Boxes of fewer than 3 cells a side: :func:`_bond_order_stencil_sweep`.
@@ -894,9 +1026,89 @@ def bond_order_sweep(x, L, rcut):
                 rhi[nr] = start[r0 + cx + 2]
                 rsx[nr] = 0.0
                 nr += 1
-            for a in range(start[c], start[c + 1]):
+            # the disks of the cell two at a time (a, a2 = a + 1), a last odd one alone: both meet
+            # the partners from a + 2 on in the same ranges (a2 is a's first partner). Every sum
+            # still receives its terms in the order of the pair list: a's from (a, a2) on, a2's
+            # from (a, a2) then its own partners in order, a partner b's from a before a2
+            a = start[c]
+            a_end = start[c + 1]
+            while a < a_end:
                 xa = xs[a]
                 ya = ys[a]
+                if a + 1 < a_end:
+                    a2 = a + 1
+                    xa2 = xs[a2]
+                    ya2 = ys[a2]
+                    dx = (xs[a2] - xa) + 0.0
+                    dy = (ys[a2] - ya) + 0.0
+                    q2 = dx * dx + dy * dy
+                    if q2 <= r2 and q2 != 0.0:
+                        # exp(6 i theta) = ((dx + i dy)/r)^6, the arithmetic of bond_order
+                        p = dx * dx - dy * dy
+                        w = 2.0 * dx * dy
+                        u = p * p - w * w
+                        e = 2.0 * p * w
+                        r6 = q2 * q2 * q2
+                        c6 = (u * p - e * w) / r6
+                        s6 = (u * w + e * p) / r6
+                        sre[a] += c6
+                        sim[a] += s6
+                        sre[a2] += c6
+                        sim[a2] += s6
+                        snb[a] += 1
+                        snb[a2] += 1
+                    for q in range(-1, nr):
+                        if q < 0:
+                            b0 = a + 2
+                            b1 = own_end
+                            ex = 0.0
+                            ey = 0.0
+                        else:
+                            b0 = rlo[q]
+                            b1 = rhi[q]
+                            ex = rsx[q]
+                            ey = 0.0 if q < own_ranges else sy
+                        for b in range(np.uint64(b0), np.uint64(b1)):
+                            xb = xs[b]
+                            yb = ys[b]
+                            dx = (xb - xa) + ex
+                            dy = (yb - ya) + ey
+                            q2 = dx * dx + dy * dy
+                            if q2 <= r2 and q2 != 0.0:
+                                # exp(6 i theta) = ((dx + i dy)/r)^6, the arithmetic of bond_order
+                                p = dx * dx - dy * dy
+                                w = 2.0 * dx * dy
+                                u = p * p - w * w
+                                e = 2.0 * p * w
+                                r6 = q2 * q2 * q2
+                                c6 = (u * p - e * w) / r6
+                                s6 = (u * w + e * p) / r6
+                                sre[a] += c6
+                                sim[a] += s6
+                                sre[b] += c6
+                                sim[b] += s6
+                                snb[a] += 1
+                                snb[b] += 1
+                            dx = (xb - xa2) + ex
+                            dy = (yb - ya2) + ey
+                            q2 = dx * dx + dy * dy
+                            if q2 <= r2 and q2 != 0.0:
+                                # exp(6 i theta) = ((dx + i dy)/r)^6, the arithmetic of bond_order
+                                p = dx * dx - dy * dy
+                                w = 2.0 * dx * dy
+                                u = p * p - w * w
+                                e = 2.0 * p * w
+                                r6 = q2 * q2 * q2
+                                c6 = (u * p - e * w) / r6
+                                s6 = (u * w + e * p) / r6
+                                sre[a2] += c6
+                                sim[a2] += s6
+                                sre[b] += c6
+                                sim[b] += s6
+                                snb[a2] += 1
+                                snb[b] += 1
+                    a += 2
+                    continue
                 for q in range(-1, nr):
                     if q < 0:
                         b0 = a + 1
@@ -908,7 +1120,7 @@ def bond_order_sweep(x, L, rcut):
                         b1 = rhi[q]
                         ex = rsx[q]
                         ey = 0.0 if q < own_ranges else sy
-                    for b in range(b0, b1):
+                    for b in range(np.uint64(b0), np.uint64(b1)):
                         dx = (xs[b] - xa) + ex
                         dy = (ys[b] - ya) + ey
                         q2 = dx * dx + dy * dy
@@ -927,6 +1139,7 @@ def bond_order_sweep(x, L, rcut):
                             sim[b] += s6
                             snb[a] += 1
                             snb[b] += 1
+                a += 1
     re = np.zeros(n)
     im = np.zeros(n)
     nnb = np.zeros(n, dtype=np.int64)
