@@ -248,12 +248,12 @@ def test_checkpoint_with_int64_indices_of_earlier_versions_continues_bitwise(tmp
     a.advance_to(scene.t_of(1.0))
     a.save_checkpoint(tmp_path / "c.h5")
     with h5py.File(tmp_path / "c.h5", "r+") as f:
-        for name in ("I", "head", "ccount0"):
+        for name in ("I", "cells", "ccount0"):
             data = f[name][()].astype(np.int64)
             del f[name]
             f.create_dataset(name, data=data)
     b = Simulation.from_checkpoint(tmp_path / "c.h5")
-    assert b.I.dtype == np.int32 and b.head.dtype == np.int32
+    assert b.I.dtype == np.int32 and b.cells.dtype == np.int32
     t2 = scene.t_of(10.0)
     a.advance_to(t2)
     b.advance_to(t2)
