@@ -4,6 +4,7 @@
 
     python benchmarks/bench_ab.py b0d869f HEAD --n 1000000 --collisions 1500000 --rounds 4
     python benchmarks/bench_ab.py /path/to/tree-a /path/to/tree-b --n 100000
+    python benchmarks/bench_ab.py REV_A REV_B --dimension 3 --n 100000   # spheres (nu = volume fraction)
     python benchmarks/bench_ab.py REV_A REV_B --workload --n 10000 --rounds 3   # the campaign's regimes
 
 Each argument is a directory holding a ``solver/`` package or a git revision of this repository
@@ -89,6 +90,8 @@ def _rate(tree: Path, a) -> float:
         str(a.repeat),
         "--json",
     ]
+    if a.dimension != 2:
+        cmd += ["--dimension", str(a.dimension)]
     r = subprocess.run(cmd, cwd=tree, capture_output=True, text=True)
     if r.returncode != 0:
         raise SystemExit(f"bench_ab: solver.bench failed in {tree}:\n{r.stderr}")
@@ -127,6 +130,7 @@ def main(argv=None) -> int:
     ap.add_argument("trees", nargs="+", help="directories with solver/ or git revisions")
     ap.add_argument("--n", type=int, default=100_000)
     ap.add_argument("--packing-fraction", type=float, default=0.25)
+    ap.add_argument("--dimension", type=int, choices=(2, 3), default=2, help="2: disks, 3: spheres")
     ap.add_argument("--collisions", type=int, default=2_000_000)
     ap.add_argument("--repeat", type=int, default=3, help="timed repetitions per invocation")
     ap.add_argument("--rounds", type=int, default=4)
@@ -163,7 +167,7 @@ def main(argv=None) -> int:
                 )
     base = statistics.median(rates[0])
     print(
-        f"N = {a.n}, nu = {a.packing_fraction}, {a.rounds} interleaved rounds, median of "
+        f"N = {a.n}, {a.dimension}D, nu = {a.packing_fraction}, {a.rounds} interleaved rounds, median of "
         f"collisions per CPU-second:"
     )
     for name, r in zip(a.trees, rates):

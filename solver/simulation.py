@@ -452,6 +452,7 @@ class Simulation:
         c_start = int(self.stats[E.S_COLL])
         sync_every = max(50 * self.scene.n_particles, 100_000)
         no_limit = 1 << 62
+        pending = None  # events left to the call that stopped at a full list or cell
         while True:
             t_rel = t_stop_abs - self.t0
             max_events = no_limit
@@ -460,6 +461,9 @@ class Simulation:
                 if left <= 0:
                     break
                 max_events = max(left, 1)  # an event makes at most one collision
+            if pending is not None:  # go on as that call would have (its MAX_EVENTS stop, sync)
+                max_events = pending
+                pending = None
             args = (
                 self.P,
                 self.Q,
@@ -497,11 +501,13 @@ class Simulation:
                 )
                 if status == E.LIST_FULL:  # nothing of the event done: more room, then on
                     self._grow_lists()
+                    pending = max_events - n_ev
                     continue
             else:
                 status, n_ev = kernel(*args)
                 if status == E.CELL_FULL:  # nothing of the event done: wider cells, then on
                     self._grow_cells()
+                    pending = max_events - n_ev
                     continue
             if status == E.DONE:
                 E.synchronise(self.P, self.Q, t_rel, self.tk, self.ti, self.toff, self._rank_arg)
