@@ -326,40 +326,66 @@ def cell_capacity(w: float, dmin: float, dimension: int, n: int) -> int:
     return int(min(m**dimension, max(n, 1)))
 
 
+def cells_offset(ncell: int) -> int:
+    """Start of the member rows in a ``cells`` buffer: after the ``ncell`` counts, rounded up to 16
+    entries (64 bytes), so that rows of 4 (2D) or 8 (3D) members do not straddle cache lines."""
+    return (ncell + 15) & ~15
+
+
 def cells_alloc(ncell: int, capacity: int) -> np.ndarray:
-    """Empty cell rows: ``cells[c, 0]`` the number of members, ``cells[c, 1:]`` their rows (-1: none)."""
-    cells = np.full((ncell, capacity + 1), -1, dtype=INDEX)
-    cells[:, 0] = 0
+    """Empty cells: one int32 buffer, ``cells[c]`` the number of members of cell c (the first
+    ``ncell`` entries), then each cell's row of ``capacity`` members from ``cells_offset(ncell) +
+    c capacity`` on (-1: none). One buffer passes as one argument; the counts are dense like the
+    linked lists' heads were (an empty cell costs one load), a row is read only if the cell has
+    members."""
+    off = cells_offset(ncell)
+    cells = np.full(off + ncell * capacity, -1, dtype=INDEX)
+    cells[:off] = 0
     return cells
 
 
+def cell_counts(cells: np.ndarray, ncell: int) -> np.ndarray:
+    """The members' counts of a ``cells`` buffer (a view)."""
+    return cells[:ncell]
+
+
+def cell_rows(cells: np.ndarray, ncell: int) -> np.ndarray:
+    """The member rows of a ``cells`` buffer, (ncell, capacity) (a view)."""
+    off = cells_offset(ncell)
+    return cells[off:].reshape(ncell, -1)
+
+
 @njit(**JIT)
-def cell_insert(cells, I, i, c):
-    """Append i to cell c (room must be left: ``cells[c, 0] < cells.shape[1] - 1``).
+def cell_insert(cells, I, i, c, ncell):
+    """Append i to cell c (room must be left: ``count < capacity``).
 
     Members are scanned from the last to the first (:func:`predict`): the order of the linked lists
     this layout replaced (last inserted first), which decides exact ties between candidates."""
+    off = (ncell + 15) & ~15
+    K = (cells.shape[0] - off) // ncell
     I[i, CELL] = c
-    m = cells[c, 0] + 1
-    cells[c, m] = i
-    cells[c, 0] = m
+    m = cells[c]
+    cells[off + c * K + m] = i
+    cells[c] = m + 1
 
 
 @njit(**JIT)
-def cell_remove(cells, I, i):
+def cell_remove(cells, I, i, ncell):
     """Remove i from its cell; the later members shift down (their order is kept). The member is
-    found by a search of the cell's row (one or two cache lines), which touches no other particle's
-    rows."""
+    found by a search of the cell's row (one cache line), which touches no other particle's rows."""
+    off = (ncell + 15) & ~15
+    K = (cells.shape[0] - off) // ncell
     c = I[i, CELL]
-    m = cells[c, 0]
+    m = cells[c] - 1
+    row = off + c * K
     s = m
-    while cells[c, s] != i:
+    while cells[row + s] != i:
         s -= 1
     while s < m:
-        cells[c, s] = cells[c, s + 1]
+        cells[row + s] = cells[row + s + 1]
         s += 1
-    cells[c, m] = -1
-    cells[c, 0] = m - 1
+    cells[row + m] = -1
+    cells[c] = m
 
 
 @njit(**JIT)
@@ -369,12 +395,14 @@ def build_cells(P, I, nc, w, cells):
     scan, from each cell's last member, then meets them in row order). Returns 0, or, if a cell has
     more members than ``cells`` has room for, the largest count (``cells`` is then incomplete: grow
     it and call again)."""
-    cells[:, 0] = 0
-    cells[:, 1:] = -1
-    cap = cells.shape[1] - 1
-    need = 0
     n = P.shape[0]
     three = P.shape[1] >= NCOL3
+    ncell = nc * nc * nc if three else nc * nc
+    off = (ncell + 15) & ~15
+    K = (cells.shape[0] - off) // ncell
+    cells[:off] = 0
+    cells[off:] = -1
+    need = 0
     for i in range(n - 1, -1, -1):
         cx = int(P[i, X] / w)
         cy = int(P[i, Y] / w)
@@ -391,17 +419,17 @@ def build_cells(P, I, nc, w, cells):
             c = (cz * nc + cy) * nc + cx
         else:
             c = cy * nc + cx
-        if cells[c, 0] < cap:
-            cell_insert(cells, I, i, c)
+        if cells[c] < K:
+            cell_insert(cells, I, i, c, ncell)
         else:
             I[i, CELL] = c
-            cells[c, 0] += 1
-            need = max(need, cells[c, 0])
+            cells[c] += 1
+            need = max(need, cells[c])
     return need
 
 
 def cells_from_lists(head: np.ndarray, nxt: np.ndarray, capacity: int) -> np.ndarray:
-    """Cell rows holding the linked lists ``head``/``nxt`` (checkpoints of version <= 2) in the same
+    """Cells holding the linked lists ``head``/``nxt`` (checkpoints of version <= 2) in the same
     scan order: list order (first = last inserted) is the rows' order from the last member back."""
     ncell = head.shape[0]
     members = []
@@ -415,9 +443,10 @@ def cells_from_lists(head: np.ndarray, nxt: np.ndarray, capacity: int) -> np.nda
         members.append(lst)
         longest = max(longest, len(lst))
     cells = cells_alloc(ncell, max(capacity, longest))
+    counts, rows = cell_counts(cells, ncell), cell_rows(cells, ncell)
     for c, lst in enumerate(members):
-        cells[c, 0] = len(lst)
-        cells[c, 1 : len(lst) + 1] = lst[::-1]
+        counts[c] = len(lst)
+        rows[c, : len(lst)] = lst[::-1]
     return cells
 
 
@@ -492,6 +521,9 @@ def predict(P, Q, I, i, t, kind, nc, w, L, cells):
     ri = P[i, RAD]
     bp = -1
     bpc = 0
+    ncell = nc * nc
+    off = (ncell + 15) & ~15
+    K = (cells.shape[0] - off) // ncell
     for ny in range(y0, y1 + 1):
         sy = 0.0
         my = ny
@@ -511,8 +543,9 @@ def predict(P, Q, I, i, t, kind, nc, w, L, cells):
                 mx -= nc
                 sx = L
             cb = my * nc + mx
-            for s in range(cells[cb, 0], 0, -1):  # last member first: the order ties are broken in
-                k = cells[cb, s]
+            row = off + cb * K
+            for s in range(cells[cb] - 1, -1, -1):  # last member first: the order ties are broken in
+                k = cells[row + s]
                 if k != i:
                     dtk = t - P[k, TL]
                     dx = P[k, X] + P[k, VX] * dtk + sx - xi
@@ -720,6 +753,9 @@ def predict3(P, Q, I, i, t, kind, nc, w, L, cells):
     ri = P[i, RAD]
     bp = -1
     bpc = 0
+    ncell = nc2 * nc
+    off = (ncell + 15) & ~15
+    K = (cells.shape[0] - off) // ncell
     for nz in range(z0, z1 + 1):
         sz = 0.0
         mz = nz
@@ -749,8 +785,9 @@ def predict3(P, Q, I, i, t, kind, nc, w, L, cells):
                     mx -= nc
                     sx = L
                 cb = row + mx
-                for q in range(cells[cb, 0], 0, -1):  # last member first (ties: see cell_insert)
-                    k = cells[cb, q]
+                mrow = off + cb * K
+                for q in range(cells[cb] - 1, -1, -1):  # last member first (ties: see cell_insert)
+                    k = cells[mrow + q]
                     if k != i:
                         dtk = t - P[k, TL]
                         dx = P[k, X] + P[k, VX] * dtk + sx - xi
@@ -879,13 +916,15 @@ def cross3(P, I, cells, i, kind, nc, w, L):
             cz = nc - 1
             P[i, Z] = L
     c = (cz * nc + cy) * nc + cx
-    if cells[c, 0] >= cells.shape[1] - 1:
+    ncell = nc2 * nc
+    off = (ncell + 15) & ~15
+    if cells[c] >= (cells.shape[0] - off) // ncell:
         P[i, X] = x0
         P[i, Y] = y0
         P[i, Z] = z0
         return False
-    cell_remove(cells, I, i)
-    cell_insert(cells, I, i, c)
+    cell_remove(cells, I, i, ncell)
+    cell_insert(cells, I, i, c, ncell)
     return True
 
 
@@ -894,6 +933,9 @@ def min_pair_gap3(P, I, nc, w, L, cells):
     """:func:`min_pair_gap` for spheres (27 neighbour cells)."""
     gap = math.inf
     n = P.shape[0]
+    ncell = nc * nc * nc
+    off = (ncell + 15) & ~15
+    K = (cells.shape[0] - off) // ncell
     for i in range(n):
         c = I[i, CELL]
         cx = c % nc
@@ -927,8 +969,8 @@ def min_pair_gap3(P, I, nc, w, L, cells):
                         mx -= nc
                         sx = L
                     cb = (mz * nc + my) * nc + mx
-                    for q in range(cells[cb, 0], 0, -1):
-                        k = cells[cb, q]
+                    for q in range(cells[cb] - 1, -1, -1):
+                        k = cells[off + cb * K + q]
                         if k != i:
                             dx = P[k, X] + sx - P[i, X]
                             dy = P[k, Y] + sy - P[i, Y]
@@ -1391,7 +1433,7 @@ def make_advance(
         and ``cells`` (then the centre cells' list heads, (nc^3,) int32) are the centres' cells.
         It returns LIST_FULL when a list would exceed its capacity (nothing of that event is done).
 
-    Without neighbour lists ``cells`` is the (nc^D, K + 1) int32 array of :func:`cell_insert`; the
+    Without neighbour lists ``cells`` is the int32 buffer of :func:`cells_alloc`; the
     loop returns CELL_FULL, nothing of that event done, when a crossing's new cell has no room left.
     """
     if dimension not in (2, 3):
@@ -1636,7 +1678,8 @@ def make_advance(
                             cy = nc - 1
                             P[i, Y] = L
                     c = cy * nc + cx
-                    if cells[c, 0] >= cells.shape[1] - 1:
+                    ncell = nc * nc
+                    if cells[c] >= (cells.shape[0] - ((ncell + 15) & ~15)) // ncell:
                         P[i, X] = x0  # not done: replayed once the cells have grown
                         P[i, Y] = y0
                         n_ev -= 1
@@ -1644,8 +1687,8 @@ def make_advance(
                         stats[S_CROSS] -= 1
                         status = CELL_FULL
                         break
-                    cell_remove(cells, I, i)
-                    cell_insert(cells, I, i, c)
+                    cell_remove(cells, I, i, ncell)
+                    cell_insert(cells, I, i, c, ncell)
                 if profile:
                     c1 = cycles()
                 if dim3:
@@ -1786,6 +1829,9 @@ def min_pair_gap(P, I, nc, w, L, cells):
     (call after synchronise); negative values are overlaps (m)."""
     gap = math.inf
     n = P.shape[0]
+    ncell = nc * nc
+    off = (ncell + 15) & ~15
+    K = (cells.shape[0] - off) // ncell
     for i in range(n):
         c = I[i, CELL]
         cx = c % nc
@@ -1809,8 +1855,8 @@ def min_pair_gap(P, I, nc, w, L, cells):
                     nx -= nc
                     sx = L
                 cb = ny * nc + nx
-                for q in range(cells[cb, 0], 0, -1):
-                    k = cells[cb, q]
+                for q in range(cells[cb] - 1, -1, -1):
+                    k = cells[off + cb * K + q]
                     if k != i:
                         dx = P[k, X] + sx - P[i, X]
                         dy = P[k, Y] + sy - P[i, Y]

@@ -299,7 +299,7 @@ class Simulation:
             named = self.head >= 0
             self.head[named] = inv[self.head[named]]
         else:  # members keep their places in the cells' rows (empty places: -1)
-            m = self.cells[:, 1:]
+            m = E.cell_rows(self.cells, self.nc**self.dimension)
             named = m >= 0
             m[named] = inv[m[named]]
         if self.neighbour_list:  # list members are rows too (entries past a list's length: any row)
@@ -400,10 +400,12 @@ class Simulation:
         """Widen the cells' rows (by a quarter, at least 2 places, to at least ``need`` members); the
         members and their order are kept. Needed only beyond E.cell_capacity (overlaps beyond
         rounding: a collapse, a dense state set by hand)."""
-        ncell, width = self.cells.shape
-        cap = max(need, width - 1 + max(2, (width - 1) // 4))
-        cells = E.cells_alloc(ncell, cap)
-        cells[:, :width] = self.cells
+        ncell = self.nc**self.dimension
+        rows = E.cell_rows(self.cells, ncell)
+        width = rows.shape[1]
+        cells = E.cells_alloc(ncell, max(need, width + max(2, width // 4)))
+        E.cell_counts(cells, ncell)[:] = E.cell_counts(self.cells, ncell)
+        E.cell_rows(cells, ncell)[:, :width] = rows
         self.cells = cells
 
     def _list_capacity(self) -> int:
@@ -865,9 +867,15 @@ class Simulation:
         ncell = self.nc**self.dimension
         if (
             self.P.shape != (self.scene.n_particles, ncol)
-            or cells.shape[0] != ncell
-            or cells.ndim != (1 if self.neighbour_list else 2)
-            or (not self.neighbour_list and cells.shape[1] < 2)
+            or cells.ndim != 1
+            or (self.neighbour_list and cells.shape[0] != ncell)
+            or (
+                not self.neighbour_list
+                and (
+                    cells.shape[0] - E.cells_offset(ncell) < ncell
+                    or (cells.shape[0] - E.cells_offset(ncell)) % ncell
+                )
+            )
         ):
             raise ValueError(
                 f"checkpoint state of shape P {self.P.shape}, cells {cells.shape} does not fit its "
