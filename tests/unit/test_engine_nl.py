@@ -140,6 +140,27 @@ def test_a_full_list_grows_and_changes_no_result(monkeypatch):
     assert ample.crossings == tight.crossings
 
 
+def test_a_full_list_grows_in_a_collision_counted_run_and_changes_no_result(monkeypatch):
+    """The same with a collision budget (equilibrate, advance_collisions: the loop also stops after
+    a number of events, then synchronises): the call after LIST_FULL does the events the stopped
+    call had left, so the stops and synchronisations fall where they fall with ample room."""
+    scene = Scene(1500, packing_fraction=0.35, restitution=0.8, tc=1e-5, seed=6, dimension=3)
+    ample = Simulation(scene, bookkeeping={"counts"}, neighbour_list=True)
+    monkeypatch.setattr(Simulation, "_list_capacity", lambda self: 1)
+    tight = Simulation(scene, bookkeeping={"counts"}, neighbour_list=True)
+    cap0 = tight.nbr.shape[1]
+    t = scene.t_of(400.0)
+    for sim in (ample, tight):
+        while sim.t < t:
+            sim.advance_collisions(7000)
+    assert tight.nbr.shape[1] > cap0  # grown inside the loop
+    assert ample.collisions == tight.collisions
+    np.testing.assert_array_equal(ample.positions, tight.positions)
+    np.testing.assert_array_equal(ample.velocities, tight.velocities)
+    np.testing.assert_array_equal(ample.collision_counts, tight.collision_counts)
+    assert ample.crossings == tight.crossings
+
+
 def test_checkpoint_with_lists_stores_them_and_restarts_bitwise(tmp_path):
     scene = Scene(1200, packing_fraction=0.3, restitution=0.7, tc=1e-5, seed=3, dimension=3)
     a = Simulation(scene, neighbour_list=True, skin=0.5)
