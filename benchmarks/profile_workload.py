@@ -111,8 +111,7 @@ def _load(path: Path, cell_factor: float | None, row_order: str | None = None):
         sim.cell_factor = float(cell_factor)
         sim.nc = max(1, int(sim.L / (dmax * sim.cell_factor)))
         sim.w = sim.L / sim.nc
-        sim._cell_cap = E.cell_capacity(sim.w, 2.0 * float(sim.P[:, E.RAD].min()), 2, sim.scene.n_particles)
-        sim.cells = E.cells_alloc(sim.nc * sim.nc, sim._cell_cap)
+        sim.head = np.empty(sim.nc * sim.nc, dtype=E.INDEX)
         sim._rebuild()
     if row_order is not None:  # rows re-ordered (events predicted afresh; "keep": only that)
         n = sim.scene.n_particles

@@ -80,14 +80,10 @@ CT, XT = range(2)
 NQ = 2
 # Columns of I (int32 row of 32 bytes per particle: events and cells)
 #   CP: candidate partner (-1: none), CPC: partner's collision counter at prediction, XK: crossing direction,
-#   CELL: the particle's cell (its members: the cell's row of ``cells``, :func:`cell_insert`),
-#   SPARE, SPARE1, SPARE2: unused (keep rows at 32 bytes; SPARE held the heap position before the
-#   tournament tree, SPARE1/2 the doubly linked cell lists NXT, PRV before the cell id arrays:
-#   checkpoints of version <= 2 still hold them there), CC: collision counter
-CP, CPC, XK, CELL, SPARE1, SPARE2, SPARE, CC = range(8)
+#   CELL, NXT, PRV: cell and doubly linked cell list, SPARE: unused (keeps rows at 32 bytes; it held
+#   the heap position before the tournament tree), CC: collision counter
+CP, CPC, XK, CELL, NXT, PRV, SPARE, CC = range(8)
 NI = 8
-#: the columns of I that held the cell lists' links in checkpoints of version <= 2
-LEGACY_NXT, LEGACY_PRV = SPARE1, SPARE2
 #: dtype of every index array (I, cell heads, tree ids, collision counters at t = 0): half the memory
 #: traffic of int64; N <= 1e9 and at most 2^31 - 1 cells keep every index in range
 INDEX = np.int32
@@ -114,8 +110,6 @@ N_PROF = 10
 DONE, NEED_SYNC, COLLAPSE, MAX_EVENTS = 0, 1, 2, 3
 #: ... of the neighbour-list loop: a list is full (the event is not done: grow the capacity, call again)
 LIST_FULL = 4
-#: ... of the cell loop: a crossing's new cell is full (the event is not done: grow ``cells``, call again)
-CELL_FULL = 5
 
 #: A collision is counted as 'rapid' for collapse detection when the particle's previous event is less
 #: than this many reference times ago (the reference time is passed in, usually d / vbar0).
@@ -310,115 +304,37 @@ def tree_update(tk, ti, off, i, key, la, rank=None):
 # ----------------------------------------------------------------------------------------------
 # cells
 # ----------------------------------------------------------------------------------------------
-def cell_capacity(w: float, dmin: float, dimension: int, n: int) -> int:
-    """Members a cell of side ``w`` can hold: at most ``m^D`` centres of non-overlapping particles of
-    diameter >= ``dmin``, ``m = floor(sqrt(D) w / dmin) + 1``, and at most ``n``.
-
-    Proof: cut the cell into ``m^D`` closed sub-cubes of side ``w / m``; their diagonal
-    ``sqrt(D) w / m`` is below ``dmin``, so two centres in one sub-cube would overlap (pigeonhole).
-    The factor ``1 + 1e-9`` on ``w / dmin`` covers overlaps by rounding (positions on a face, contacts
-    found ~1e-16 d early); anything beyond (a collapse, a state set by hand) makes the loop return
-    CELL_FULL and the caller grows the rows (:meth:`solver.Simulation._grow_cells`). At the defaults
-    (2D: w >= 1.25 d at nu = 0.25; 3D: w ~ 1.02 d at nu = 0.25 and N = 1e4) that is 4 disks or 8
-    spheres.
-    """
-    m = int(math.floor(math.sqrt(dimension) * w / dmin * (1.0 + 1e-9))) + 1
-    return int(min(m**dimension, max(n, 1)))
-
-
-def cells_offset(ncell: int) -> int:
-    """Start of the rows in a ``cells`` buffer: after the ``ncell`` first-member entries, rounded up
-    to 16 entries (64 bytes)."""
-    return (ncell + 15) & ~15
-
-
-def cells_alloc(ncell: int, capacity: int) -> np.ndarray:
-    """Empty cells: one int32 buffer. Its first ``ncell`` entries are ``2 k + more`` for the member k
-    scanned first (the last appended; ``more``: the cell has others), -1 for an empty cell: dense,
-    like the lists' heads were, so a cell of 0 or 1 members costs one load as a list head did. Then
-    each cell's row of ``capacity + 1`` entries from ``cells_offset(ncell) + c (capacity + 1)`` on:
-    the count and the members in the order appended (-1: none), read only when ``more``."""
-    off = cells_offset(ncell)
-    cells = np.full(off + ncell * (capacity + 1), -1, dtype=INDEX)
-    cell_counts(cells, ncell)[:] = 0
-    return cells
-
-
-def _rows(cells, ncell):
-    return cells[cells_offset(ncell) :].reshape(ncell, -1)
-
-
-def cell_counts(cells: np.ndarray, ncell: int) -> np.ndarray:
-    """The members' counts of a ``cells`` buffer (a view)."""
-    return _rows(cells, ncell)[:, 0]
-
-
-def cell_rows(cells: np.ndarray, ncell: int) -> np.ndarray:
-    """The member rows of a ``cells`` buffer, (ncell, capacity) (a view; after writing to it or to
-    the counts call :func:`cells_sync_first`)."""
-    return _rows(cells, ncell)[:, 1:]
-
-
-def cells_sync_first(cells: np.ndarray, ncell: int) -> None:
-    """Recompute the first-member entries from the rows."""
-    cnt = cell_counts(cells, ncell).astype(np.int64)
-    rows = cell_rows(cells, ncell)
-    last = rows[np.arange(ncell), np.maximum(cnt - 1, 0)].astype(np.int64)
-    cells[:ncell] = np.where(cnt > 0, 2 * last + (cnt > 1), -1)
-
-
 @njit(**JIT)
-def cell_insert(cells, I, i, c, ncell):
-    """Append i to cell c (room must be left: ``count < capacity``).
-
-    Members are scanned from the last to the first (:func:`predict`): the order of the linked lists
-    this layout replaced (last inserted first), which decides exact ties between candidates."""
-    off = (ncell + 15) & ~15
-    row = off + c * ((cells.shape[0] - off) // ncell)
+def cell_insert(head, I, i, c):
     I[i, CELL] = c
-    m = cells[row] + 1
-    cells[row + m] = i
-    cells[row] = m
-    cells[c] = 2 * i + (1 if m > 1 else 0)
+    h = head[c]
+    I[i, NXT] = h
+    I[i, PRV] = -1
+    if h >= 0:
+        I[h, PRV] = i
+    head[c] = i
 
 
 @njit(**JIT)
-def cell_remove(cells, I, i, ncell):
-    """Remove i from its cell; the later members shift down (their order is kept). The member is
-    found by a search of the cell's row, which touches no other particle's rows."""
-    off = (ncell + 15) & ~15
+def cell_remove(head, I, i):
     c = I[i, CELL]
-    row = off + c * ((cells.shape[0] - off) // ncell)
-    m = cells[row]
-    s = m
-    while cells[row + s] != i:
-        s -= 1
-    while s < m:
-        cells[row + s] = cells[row + s + 1]
-        s += 1
-    cells[row + m] = -1
-    m -= 1
-    cells[row] = m
-    cells[c] = 2 * cells[row + m] + (1 if m > 1 else 0) if m > 0 else -1
+    p = I[i, PRV]
+    n = I[i, NXT]
+    if p >= 0:
+        I[p, NXT] = n
+    else:
+        head[c] = n
+    if n >= 0:
+        I[n, PRV] = p
 
 
 @njit(**JIT)
-def build_cells(P, I, nc, w, cells):
+def build_cells(P, I, nc, w, head):
     """Assign every particle to its cell (positions must lie in [0, L)); 3D rows (NCOL3 columns) get
-    the 3D cell ``(cz nc + cy) nc + cx``. Members are appended from the last row to the first (the
-    scan, from each cell's last member, then meets them in row order). Returns 0, or, if a cell has
-    more members than ``cells`` has room for, the largest count (``cells`` is then incomplete: grow
-    it and call again)."""
+    the 3D cell ``(cz nc + cy) nc + cx``."""
+    head[:] = -1
     n = P.shape[0]
     three = P.shape[1] >= NCOL3
-    ncell = nc * nc * nc if three else nc * nc
-    off = (ncell + 15) & ~15
-    W = (cells.shape[0] - off) // ncell
-    K = W - 1
-    cells[:] = -1
-    for c in range(ncell):
-        cells[off + c * W] = 0
-    need = 0
     for i in range(n - 1, -1, -1):
         cx = int(P[i, X] / w)
         cy = int(P[i, Y] / w)
@@ -432,39 +348,9 @@ def build_cells(P, I, nc, w, cells):
             cy = 0
         if three:
             cz = min(max(int(P[i, Z] / w), 0), nc - 1)
-            c = (cz * nc + cy) * nc + cx
+            cell_insert(head, I, i, (cz * nc + cy) * nc + cx)
         else:
-            c = cy * nc + cx
-        if cells[off + c * W] < K:
-            cell_insert(cells, I, i, c, ncell)
-        else:
-            I[i, CELL] = c
-            cells[off + c * W] += 1
-            need = max(need, cells[off + c * W])
-    return need
-
-
-def cells_from_lists(head: np.ndarray, nxt: np.ndarray, capacity: int) -> np.ndarray:
-    """Cells holding the linked lists ``head``/``nxt`` (checkpoints of version <= 2) in the same
-    scan order: list order (first = last inserted) is the rows' order from the last member back."""
-    ncell = head.shape[0]
-    members = []
-    longest = 0
-    for c in range(ncell):
-        lst = []
-        k = int(head[c])
-        while k >= 0:
-            lst.append(k)
-            k = int(nxt[k])
-        members.append(lst)
-        longest = max(longest, len(lst))
-    cells = cells_alloc(ncell, max(capacity, longest))
-    counts, rows = cell_counts(cells, ncell), cell_rows(cells, ncell)
-    for c, lst in enumerate(members):
-        counts[c] = len(lst)
-        rows[c, : len(lst)] = lst[::-1]
-    cells_sync_first(cells, ncell)
-    return cells
+            cell_insert(head, I, i, cy * nc + cx)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -474,7 +360,7 @@ FULL = 0  # 'kind' argument of predict: scan all 9 neighbour cells
 
 
 @njit(**JIT)
-def predict(P, Q, I, i, t, kind, nc, w, L, cells):
+def predict(P, Q, I, i, t, kind, nc, w, L, head):
     """Earliest event of particle i after time t: its next cell crossing and its collision candidate.
 
     ``kind = FULL`` scans all 9 neighbour cells. After a cell crossing (``kind`` = the crossing
@@ -538,9 +424,6 @@ def predict(P, Q, I, i, t, kind, nc, w, L, cells):
     ri = P[i, RAD]
     bp = -1
     bpc = 0
-    ncell = nc * nc
-    off = (ncell + 15) & ~15
-    W = (cells.shape[0] - off) // ncell
     for ny in range(y0, y1 + 1):
         sy = 0.0
         my = ny
@@ -559,16 +442,8 @@ def predict(P, Q, I, i, t, kind, nc, w, L, cells):
             elif mx >= nc:
                 mx -= nc
                 sx = L
-            d = cells[my * nc + mx]
-            if d < 0:
-                continue
-            k = d >> 1  # the last member first: the order ties are broken in
-            q = 0
-            row = 0
-            if d & 1:
-                row = off + (my * nc + mx) * W
-                q = cells[row] - 1
-            while True:
+            k = head[my * nc + mx]
+            while k >= 0:
                 if k != i:
                     dtk = t - P[k, TL]
                     dx = P[k, X] + P[k, VX] * dtk + sx - xi
@@ -592,10 +467,7 @@ def predict(P, Q, I, i, t, kind, nc, w, L, cells):
                                     best = s
                                     bp = k
                                     bpc = I[k, CC]
-                if q <= 0:
-                    break
-                k = cells[row + q]
-                q -= 1
+                k = I[k, NXT]
     if bp >= 0:
         Q[i, CT] = t + best
         I[i, CP] = bp
@@ -604,15 +476,15 @@ def predict(P, Q, I, i, t, kind, nc, w, L, cells):
 
 
 @njit(**JIT)
-def predict_all(P, Q, I, t, nc, w, L, cells, tk, ti, off, rank=None):
+def predict_all(P, Q, I, t, nc, w, L, head, tk, ti, off, rank=None):
     """Predict every particle's event (3D rows: :func:`predict3`) and build the event tree."""
     key = np.empty(P.shape[0])
     three = P.shape[1] >= NCOL3
     for i in range(P.shape[0]):
         if three:
-            key[i] = predict3(P, Q, I, i, t, FULL, nc, w, L, cells)
+            key[i] = predict3(P, Q, I, i, t, FULL, nc, w, L, head)
         else:
-            key[i] = predict(P, Q, I, i, t, FULL, nc, w, L, cells)
+            key[i] = predict(P, Q, I, i, t, FULL, nc, w, L, head)
     tree_build(tk, ti, off, key, rank)
 
 
@@ -696,7 +568,7 @@ def image_shift(P, i, j, L):
 # 3D geometry: the siblings of predict, move_to, collide/image_shift and the cell crossing
 # ----------------------------------------------------------------------------------------------
 @njit(**JIT)
-def predict3(P, Q, I, i, t, kind, nc, w, L, cells):
+def predict3(P, Q, I, i, t, kind, nc, w, L, head):
     """:func:`predict` for spheres: the next crossing of one of the cell's six faces and the earliest
     contact with a sphere of the 27 neighbour cells (after a crossing, ``kind``, only the 9 cells of
     the newly neighbouring layer, if the stored candidate is still valid).
@@ -780,9 +652,6 @@ def predict3(P, Q, I, i, t, kind, nc, w, L, cells):
     ri = P[i, RAD]
     bp = -1
     bpc = 0
-    ncell = nc2 * nc
-    off = (ncell + 15) & ~15
-    W = (cells.shape[0] - off) // ncell
     for nz in range(z0, z1 + 1):
         sz = 0.0
         mz = nz
@@ -811,16 +680,8 @@ def predict3(P, Q, I, i, t, kind, nc, w, L, cells):
                 elif mx >= nc:
                     mx -= nc
                     sx = L
-                d = cells[row + mx]
-                if d < 0:
-                    continue
-                k = d >> 1  # the last member first (ties: see cell_insert)
-                q = 0
-                mrow = 0
-                if d & 1:
-                    mrow = off + (row + mx) * W
-                    q = cells[mrow] - 1
-                while True:
+                k = head[row + mx]
+                while k >= 0:
                     if k != i:
                         dtk = t - P[k, TL]
                         dx = P[k, X] + P[k, VX] * dtk + sx - xi
@@ -846,10 +707,7 @@ def predict3(P, Q, I, i, t, kind, nc, w, L, cells):
                                         best = s
                                         bp = k
                                         bpc = I[k, CC]
-                    if q <= 0:
-                        break
-                    k = cells[mrow + q]
-                    q -= 1
+                    k = I[k, NXT]
     if bp >= 0:
         Q[i, CT] = t + best
         I[i, CP] = bp
@@ -904,14 +762,10 @@ def collide3(P, i, j, r, L):
 
 
 @njit(**JIT)
-def cross3(P, I, cells, i, kind, nc, w, L):
+def cross3(P, I, head, i, kind, nc, w, L):
     """Cell crossing of sphere i (already moved to the crossing time) through face ``kind``: the
-    coordinate is set onto the face (wrapped at the box's faces) and i moves to the next cell.
-    Returns False, with nothing changed, if that cell is full (CELL_FULL)."""
+    coordinate is set onto the face (wrapped at the box's faces) and i moves to the next cell."""
     c = I[i, CELL]
-    x0 = P[i, X]
-    y0 = P[i, Y]
-    z0 = P[i, Z]
     nc2 = nc * nc
     cx = c % nc
     cy = (c // nc) % nc
@@ -952,28 +806,15 @@ def cross3(P, I, cells, i, kind, nc, w, L):
         if cz < 0:
             cz = nc - 1
             P[i, Z] = L
-    c = (cz * nc + cy) * nc + cx
-    ncell = nc2 * nc
-    off = (ncell + 15) & ~15
-    W = (cells.shape[0] - off) // ncell
-    if cells[off + c * W] >= W - 1:
-        P[i, X] = x0
-        P[i, Y] = y0
-        P[i, Z] = z0
-        return False
-    cell_remove(cells, I, i, ncell)
-    cell_insert(cells, I, i, c, ncell)
-    return True
+    cell_remove(head, I, i)
+    cell_insert(head, I, i, (cz * nc + cy) * nc + cx)
 
 
 @njit(**JIT)
-def min_pair_gap3(P, I, nc, w, L, cells):
+def min_pair_gap3(P, I, nc, w, L, head):
     """:func:`min_pair_gap` for spheres (27 neighbour cells)."""
     gap = math.inf
     n = P.shape[0]
-    ncell = nc * nc * nc
-    off = (ncell + 15) & ~15
-    K = (cells.shape[0] - off) // ncell
     for i in range(n):
         c = I[i, CELL]
         cx = c % nc
@@ -1006,9 +847,8 @@ def min_pair_gap3(P, I, nc, w, L, cells):
                     elif mx >= nc:
                         mx -= nc
                         sx = L
-                    cb = (mz * nc + my) * nc + mx
-                    for q in range(cells[off + cb * K], 0, -1):
-                        k = cells[off + cb * K + q]
+                    k = head[(mz * nc + my) * nc + mx]
+                    while k >= 0:
                         if k != i:
                             dx = P[k, X] + sx - P[i, X]
                             dy = P[k, Y] + sy - P[i, Y]
@@ -1016,6 +856,7 @@ def min_pair_gap3(P, I, nc, w, L, cells):
                             g = math.sqrt(dx * dx + dy * dy + dz * dz) - (P[i, RAD] + P[k, RAD])
                             if g < gap:
                                 gap = g
+                        k = I[k, NXT]
     return gap
 
 
@@ -1467,12 +1308,9 @@ def make_advance(
         replaces the cell crossings. The loop then takes seven more arguments: the lists ``nbr``
         (N, capacity) int32, the shell centres and centre-cell links as one (N, 4) int32 array ``ci``
         and its float32 view ``cf`` (:func:`nl_scan`), the shell radius ``rs``, the list distance
-        ``dl`` beyond r_i + r_k (:func:`nl_geometry`) and the smallest and largest radius; ``nc, w``
-        and ``cells`` (then the centre cells' list heads, (nc^3,) int32) are the centres' cells.
+        ``dl`` beyond r_i + r_k (:func:`nl_geometry`) and the smallest and largest radius; ``nc, w,
+        head`` are the centres' cells.
         It returns LIST_FULL when a list would exceed its capacity (nothing of that event is done).
-
-    Without neighbour lists ``cells`` is the int32 buffer of :func:`cells_alloc`; the
-    loop returns CELL_FULL, nothing of that event done, when a crossing's new cell has no room left.
     """
     if dimension not in (2, 3):
         raise ValueError(f"make_advance: dimension = {dimension!r} is invalid: allowed 2 or 3")
@@ -1492,7 +1330,7 @@ def make_advance(
         nc,
         w,
         L,
-        cells,
+        head,
         tk,
         ti,
         off,
@@ -1548,9 +1386,9 @@ def make_advance(
                     if nlist:
                         ev = predict_nl(P, Q, I, i, t, nbr, cf, L, rs)
                     elif dim3:
-                        ev = predict3(P, Q, I, i, t, FULL, nc, w, L, cells)
+                        ev = predict3(P, Q, I, i, t, FULL, nc, w, L, head)
                     else:
-                        ev = predict(P, Q, I, i, t, FULL, nc, w, L, cells)
+                        ev = predict(P, Q, I, i, t, FULL, nc, w, L, head)
                     if profile:
                         c2 = cycles()
                     w_up = tree_update(tk, ti, off, i, ev, la_up, rank)
@@ -1601,9 +1439,9 @@ def make_advance(
                 if nlist:
                     ev = predict_nl(P, Q, I, i, t, nbr, cf, L, rs)
                 elif dim3:
-                    ev = predict3(P, Q, I, i, t, FULL, nc, w, L, cells)
+                    ev = predict3(P, Q, I, i, t, FULL, nc, w, L, head)
                 else:
-                    ev = predict(P, Q, I, i, t, FULL, nc, w, L, cells)
+                    ev = predict(P, Q, I, i, t, FULL, nc, w, L, head)
                 if profile:
                     c2 = cycles()
                 w_up = tree_update(tk, ti, off, i, ev, la_up, rank)
@@ -1614,9 +1452,9 @@ def make_advance(
                 if nlist:
                     ev = predict_nl(P, Q, I, j, t, nbr, cf, L, rs)
                 elif dim3:
-                    ev = predict3(P, Q, I, j, t, FULL, nc, w, L, cells)
+                    ev = predict3(P, Q, I, j, t, FULL, nc, w, L, head)
                 else:
-                    ev = predict(P, Q, I, j, t, FULL, nc, w, L, cells)
+                    ev = predict(P, Q, I, j, t, FULL, nc, w, L, head)
                 if profile:
                     c4 = cycles()
                 w_up = tree_update(tk, ti, off, j, ev, la_up, rank)
@@ -1646,7 +1484,7 @@ def make_advance(
                     status = DONE
                     break
                 move_to3(P, i, t)
-                if not rebuild_nl(P, I, i, nbr, cf, ci, cells, nc, w, L, dl, rmin, rmax):
+                if not rebuild_nl(P, I, i, nbr, cf, ci, head, nc, w, L, dl, rmin, rmax):
                     n_ev -= 1  # not done: replayed once the lists have grown
                     stats[S_SINCE_SYNC] -= 1
                     status = LIST_FULL
@@ -1679,16 +1517,9 @@ def make_advance(
                 else:
                     move_to(P, i, t)
                 if dim3:
-                    if not cross3(P, I, cells, i, kind, nc, w, L):
-                        n_ev -= 1  # not done: replayed once the cells have grown (moving again is exact)
-                        stats[S_SINCE_SYNC] -= 1
-                        stats[S_CROSS] -= 1
-                        status = CELL_FULL
-                        break
+                    cross3(P, I, head, i, kind, nc, w, L)
                 else:
                     c = I[i, CELL]
-                    x0 = P[i, X]
-                    y0 = P[i, Y]
                     cx = c % nc
                     cy = c // nc
                     if kind == CROSS_XP:
@@ -1715,26 +1546,14 @@ def make_advance(
                         if cy < 0:
                             cy = nc - 1
                             P[i, Y] = L
-                    c = cy * nc + cx
-                    ncell = nc * nc
-                    coff = (ncell + 15) & ~15  # (off is the tree's)
-                    W = (cells.shape[0] - coff) // ncell
-                    if cells[coff + c * W] >= W - 1:
-                        P[i, X] = x0  # not done: replayed once the cells have grown
-                        P[i, Y] = y0
-                        n_ev -= 1
-                        stats[S_SINCE_SYNC] -= 1
-                        stats[S_CROSS] -= 1
-                        status = CELL_FULL
-                        break
-                    cell_remove(cells, I, i, ncell)
-                    cell_insert(cells, I, i, c, ncell)
+                    cell_remove(head, I, i)
+                    cell_insert(head, I, i, cy * nc + cx)
                 if profile:
                     c1 = cycles()
                 if dim3:
-                    ev = predict3(P, Q, I, i, t, kind, nc, w, L, cells)
+                    ev = predict3(P, Q, I, i, t, kind, nc, w, L, head)
                 else:
-                    ev = predict(P, Q, I, i, t, kind, nc, w, L, cells)
+                    ev = predict(P, Q, I, i, t, kind, nc, w, L, head)
                 if profile:
                     c2 = cycles()
                 w_up = tree_update(tk, ti, off, i, ev, la_up, rank)
@@ -1864,14 +1683,11 @@ def random_insertion3(cand, radius, L, nc, pos, head, nxt, placed, tries, max_tr
 
 
 @njit(**JIT)
-def min_pair_gap(P, I, nc, w, L, cells):
+def min_pair_gap(P, I, nc, w, L, head):
     """Smallest (distance - contact distance) over all neighbouring pairs at each particle's own time
     (call after synchronise); negative values are overlaps (m)."""
     gap = math.inf
     n = P.shape[0]
-    ncell = nc * nc
-    off = (ncell + 15) & ~15
-    K = (cells.shape[0] - off) // ncell
     for i in range(n):
         c = I[i, CELL]
         cx = c % nc
@@ -1894,13 +1710,13 @@ def min_pair_gap(P, I, nc, w, L, cells):
                 elif nx >= nc:
                     nx -= nc
                     sx = L
-                cb = ny * nc + nx
-                for q in range(cells[off + cb * K], 0, -1):
-                    k = cells[off + cb * K + q]
+                k = head[ny * nc + nx]
+                while k >= 0:
                     if k != i:
                         dx = P[k, X] + sx - P[i, X]
                         dy = P[k, Y] + sy - P[i, Y]
                         g = math.sqrt(dx * dx + dy * dy) - (P[i, RAD] + P[k, RAD])
                         if g < gap:
                             gap = g
+                    k = I[k, NXT]
     return gap

@@ -54,11 +54,9 @@ NEIGHBOUR_LIST_MIN_NU = 0.4
 #: (0.7: 259 B; the budget is 250 B).
 DEFAULT_SKIN = 0.5
 #: Version of the checkpoint layout written; READABLE_VERSIONS are read (version 1 also stored the
-#: event heap, which version 2 rebuilds from the event times instead; versions 1-2 stored the cells
-#: as linked lists, ``head`` and the columns E.LEGACY_NXT/PRV of I, which version 3 replaced by the
-#: cell rows ``cells``: read back into cell rows of the same scan order, E.cells_from_lists).
-CHECKPOINT_VERSION = 3
-READABLE_VERSIONS = (1, 2, 3)
+#: event heap, which version 2 rebuilds from the event times instead).
+CHECKPOINT_VERSION = 2
+READABLE_VERSIONS = (1, 2)
 
 
 class InelasticCollapseError(RuntimeError):
@@ -138,8 +136,6 @@ class Simulation:
                 "(use a larger cell_factor)"
             )
         self.w = L / self.nc
-        #: members a cell's row holds at first (E.cell_capacity; grown if a cell ever has more)
-        self._cell_cap = E.cell_capacity(self.w, 2.0 * float(radius.min()), dim, n)
         if neighbour_list is None:
             neighbour_list = dim == 3 and scene.packing_fraction >= NEIGHBOUR_LIST_MIN_NU
         if not isinstance(neighbour_list, (bool, np.bool_)):
@@ -156,8 +152,7 @@ class Simulation:
             self._dl = delta * (1.0 + E.LIST_MARGIN)  # list distance beyond r_i + r_k
             self._rmin = float(radius.min())
             self._rmax = float(radius.max())
-            # the centre cells are linked lists (E.build_nl), their heads ``head``
-            self._ARRAYS = tuple("head" if k == "cells" else k for k in Simulation._ARRAYS) + ("nbr", "cen")
+            self._ARRAYS = Simulation._ARRAYS + ("nbr", "cen")
         self._t_ref = scene.mean_diameter / scene.vbar0
         self.r = scene.restitution
         self.tc = scene.tc
@@ -209,10 +204,7 @@ class Simulation:
     def _allocate_events(self):
         n = self.scene.n_particles
         # E.INDEX (int32) indices: half the memory traffic of int64 (1.2x faster at N = 1e5)
-        if self.neighbour_list:
-            self.head = np.empty(self.nc**self.dimension, dtype=E.INDEX)  # first particle of each cell
-        else:
-            self.cells = E.cells_alloc(self.nc**self.dimension, self._cell_cap)  # members of each cell
+        self.head = np.empty(self.nc**self.dimension, dtype=E.INDEX)  # first particle of each cell
         self.Q = np.empty((n, E.NQ))  # collision-candidate and cell-crossing times
         self.I = np.zeros((n, E.NI), dtype=E.INDEX)  # events, cell lists, collision counters
         if self.neighbour_list:
@@ -292,17 +284,12 @@ class Simulation:
         inv = np.empty(n, dtype=E.INDEX)
         inv[order] = np.arange(n, dtype=E.INDEX)
         I = self.I[order]
-        v = I[:, E.CP]
-        named = v >= 0
-        v[named] = inv[v[named]]
-        if self.neighbour_list:
-            named = self.head >= 0
-            self.head[named] = inv[self.head[named]]
-        else:  # members keep their places in the cells' rows (empty places: -1)
-            m = E.cell_rows(self.cells, self.nc**self.dimension)
-            named = m >= 0
-            m[named] = inv[m[named]]
-            E.cells_sync_first(self.cells, self.nc**self.dimension)
+        for col in (E.CP, E.NXT, E.PRV):
+            v = I[:, col]
+            named = v >= 0
+            v[named] = inv[v[named]]
+        named = self.head >= 0
+        self.head[named] = inv[self.head[named]]
         if self.neighbour_list:  # list members are rows too (entries past a list's length: any row)
             self.nbr = np.ascontiguousarray(inv[self.nbr[order]])
             cen = self.cen[order]
@@ -373,7 +360,7 @@ class Simulation:
                 self._rank_arg,
             )
             return
-        self._build_cells()
+        E.build_cells(self.P, self.I, self.nc, self.w, self.head)
         E.predict_all(
             self.P,
             self.Q,
@@ -382,33 +369,12 @@ class Simulation:
             self.nc,
             self.w,
             self.L,
-            self.cells,
+            self.head,
             self.tk,
             self.ti,
             self.toff,
             self._rank_arg,
         )
-
-    def _build_cells(self):
-        """Cells from scratch (E.build_cells), with rows widened until every cell fits."""
-        while True:
-            need = E.build_cells(self.P, self.I, self.nc, self.w, self.cells)
-            if need == 0:
-                return
-            self._grow_cells(need)
-
-    def _grow_cells(self, need=0):
-        """Widen the cells' rows (by a quarter, at least 2 places, to at least ``need`` members); the
-        members and their order are kept. Needed only beyond E.cell_capacity (overlaps beyond
-        rounding: a collapse, a dense state set by hand)."""
-        ncell = self.nc**self.dimension
-        rows = E.cell_rows(self.cells, ncell)
-        width = rows.shape[1]
-        cells = E.cells_alloc(ncell, max(need, width + max(2, width // 4)))
-        E.cell_counts(cells, ncell)[:] = E.cell_counts(self.cells, ncell)
-        E.cell_rows(cells, ncell)[:, :width] = rows
-        E.cells_sync_first(cells, ncell)
-        self.cells = cells
 
     def _list_capacity(self) -> int:
         """Initial capacity of a neighbour list: 1.5 times the mean length 8 nu (1 + delta / d)^3 of
@@ -456,7 +422,7 @@ class Simulation:
         c_start = int(self.stats[E.S_COLL])
         sync_every = max(50 * self.scene.n_particles, 100_000)
         no_limit = 1 << 62
-        pending = None  # events left to the call that stopped at a full list or cell
+        pending = None  # events left to the call that stopped at a full list
         while True:
             t_rel = t_stop_abs - self.t0
             max_events = no_limit
@@ -465,7 +431,7 @@ class Simulation:
                 if left <= 0:
                     break
                 max_events = max(left, 1)  # an event makes at most one collision
-            if pending is not None:  # go on as that call would have (its MAX_EVENTS stop, sync)
+            if pending is not None:  # go on as that call would have (the same MAX_EVENTS stop and sync)
                 max_events = pending
                 pending = None
             args = (
@@ -475,7 +441,7 @@ class Simulation:
                 self.nc,
                 self.w,
                 self.L,
-                self.head if self.neighbour_list else self.cells,
+                self.head,
                 self.tk,
                 self.ti,
                 self.toff,
@@ -509,10 +475,6 @@ class Simulation:
                     continue
             else:
                 status, n_ev = kernel(*args)
-                if status == E.CELL_FULL:  # nothing of the event done: wider cells, then on
-                    self._grow_cells()
-                    pending = max_events - n_ev
-                    continue
             if status == E.DONE:
                 E.synchronise(self.P, self.Q, t_rel, self.tk, self.ti, self.toff, self._rank_arg)
                 self.t0 = t_stop_abs
@@ -630,7 +592,7 @@ class Simulation:
         if self.neighbour_list:
             self._rebuild()  # the lists, which the overlap check uses
         else:
-            self._build_cells()
+            E.build_cells(self.P, self.I, self.nc, self.w, self.head)
         gap = float(self._min_pair_gap())
         if gap < -1e-12 * self.scene.diameter:
             raise ValueError(f"set_state: positions overlap by {-gap / self.scene.diameter:.3g} diameters")
@@ -760,8 +722,8 @@ class Simulation:
         if self.neighbour_list:
             return E.min_pair_gap_nl(self.P, self.I, self.cen, self.head, self.nc, self.L)
         if self.dimension == 3:
-            return E.min_pair_gap3(self.P, self.I, self.nc, self.w, self.L, self.cells)
-        return E.min_pair_gap(self.P, self.I, self.nc, self.w, self.L, self.cells)
+            return E.min_pair_gap3(self.P, self.I, self.nc, self.w, self.L, self.head)
+        return E.min_pair_gap(self.P, self.I, self.nc, self.w, self.L, self.head)
 
     def min_gap(self) -> float:
         """Smallest surface gap between neighbouring disks (spheres) (m); negative is an overlap."""
@@ -769,7 +731,7 @@ class Simulation:
         return float(self._min_pair_gap())
 
     # ---- checkpoint ---------------------------------------------------------------------
-    _ARRAYS = ("P", "Q", "I", "ids", "ccount0", "streak", "stats", "fstats", "cells", "rank")
+    _ARRAYS = ("P", "Q", "I", "ids", "ccount0", "streak", "stats", "fstats", "head", "rank")
     #: arrays a checkpoint may lack (written before they existed), with their value then
     _OPTIONAL = {"rank": lambda n: np.arange(n, dtype=E.INDEX)}
 
@@ -816,15 +778,15 @@ class Simulation:
                     f"{', '.join(map(str, READABLE_VERSIONS))}"
                 )
             scene = Scene.from_dict(json.loads(f.attrs["scene"]))
-            nl = bool(f.attrs.get("neighbour_list", 0))  # written before neighbour lists existed: cells
-            keys = tuple("head" if k == "cells" and (nl or "cells" not in f) else k for k in cls._ARRAYS)
-            state = {k: f[k][()] for k in keys if k in f or k not in cls._OPTIONAL}
+            state = {k: f[k][()] for k in cls._ARRAYS if k in f or k not in cls._OPTIONAL}
             state.update(
                 t0=float(f.attrs["t0"]), K0=float(f.attrs["K0"]), equilibrated=int(f.attrs["equilibrated"])
             )
             extra = {k: f["extra"][k][()] for k in f["extra"]}
             bk = frozenset(json.loads(f.attrs["bookkeeping"]))
             cf = float(f.attrs["cell_factor"])
+            # written before neighbour lists existed: cells
+            nl = bool(f.attrs.get("neighbour_list", 0))
             skin = float(f.attrs["skin"]) if "skin" in f.attrs else None
             if nl:
                 state.update(nbr=f["nbr"][()], cen=f["cen"][()])
@@ -836,7 +798,6 @@ class Simulation:
     _DTYPES = {
         "I": E.INDEX,
         "head": E.INDEX,
-        "cells": E.INDEX,
         "ccount0": E.INDEX,
         "streak": np.int32,
         "rank": E.INDEX,
@@ -845,18 +806,6 @@ class Simulation:
     }
 
     def _restore(self, state):
-        if not self.neighbour_list and "cells" not in state:  # version <= 2: linked lists
-            head = np.asarray(state.pop("head"))
-            if head.shape != (self.nc**self.dimension,):
-                raise ValueError(
-                    f"checkpoint cell heads of shape {head.shape} do not fit its scene "
-                    f"({self.nc}^{self.dimension} cells)"
-                )
-            I = np.array(state["I"], dtype=E.INDEX)
-            state["cells"] = E.cells_from_lists(head, I[:, E.LEGACY_NXT], self._cell_cap)
-            I[:, E.LEGACY_NXT] = 0
-            I[:, E.LEGACY_PRV] = 0
-            state["I"] = I
         for k in self._ARRAYS:
             if k not in state:  # optional and absent: rows not re-sorted since the last full sort
                 state[k] = self._OPTIONAL[k](self.scene.n_particles)
@@ -865,22 +814,9 @@ class Simulation:
                 a = a.astype(self._DTYPES[k])
             setattr(self, k, np.ascontiguousarray(a))
         ncol = E.NCOL3 if self.dimension == 3 else E.NCOL
-        cells = self.head if self.neighbour_list else self.cells
-        ncell = self.nc**self.dimension
-        if (
-            self.P.shape != (self.scene.n_particles, ncol)
-            or cells.ndim != 1
-            or (self.neighbour_list and cells.shape[0] != ncell)
-            or (
-                not self.neighbour_list
-                and (
-                    cells.shape[0] - E.cells_offset(ncell) < ncell
-                    or (cells.shape[0] - E.cells_offset(ncell)) % ncell
-                )
-            )
-        ):
+        if self.P.shape != (self.scene.n_particles, ncol) or self.head.shape != (self.nc**self.dimension,):
             raise ValueError(
-                f"checkpoint state of shape P {self.P.shape}, cells {cells.shape} does not fit its "
+                f"checkpoint state of shape P {self.P.shape}, head {self.head.shape} does not fit its "
                 f"scene (dimension {self.dimension}, n_particles {self.scene.n_particles}, "
                 f"{self.nc}^{self.dimension} cells)"
             )

@@ -248,38 +248,17 @@ def test_checkpoint_with_int64_indices_of_earlier_versions_continues_bitwise(tmp
     a.advance_to(scene.t_of(1.0))
     a.save_checkpoint(tmp_path / "c.h5")
     with h5py.File(tmp_path / "c.h5", "r+") as f:
-        for name in ("I", "cells", "ccount0"):
+        for name in ("I", "head", "ccount0"):
             data = f[name][()].astype(np.int64)
             del f[name]
             f.create_dataset(name, data=data)
     b = Simulation.from_checkpoint(tmp_path / "c.h5")
-    assert b.I.dtype == np.int32 and b.cells.dtype == np.int32
+    assert b.I.dtype == np.int32 and b.head.dtype == np.int32
     t2 = scene.t_of(10.0)
     a.advance_to(t2)
     b.advance_to(t2)
     np.testing.assert_array_equal(a.positions, b.positions)
     np.testing.assert_array_equal(a.collision_counts, b.collision_counts)
-
-
-def _as_linked_lists(f, ncell):
-    """Rewrite an open checkpoint's cell rows as the linked lists of versions <= 2: ``head`` and the
-    columns LEGACY_NXT/PRV of I, in the same scan order (first list member = last row member)."""
-    cells = f["cells"][()]
-    counts, rows = E.cell_counts(cells, ncell), E.cell_rows(cells, ncell)
-    I = f["I"][()]
-    head = -np.ones(ncell, dtype=np.int32)
-    I[:, E.LEGACY_NXT] = -1
-    I[:, E.LEGACY_PRV] = -1
-    for c in range(ncell):
-        lst = rows[c, : counts[c]][::-1]
-        if len(lst):
-            head[c] = lst[0]
-        for a, b in zip(lst[:-1], lst[1:]):
-            I[a, E.LEGACY_NXT] = b
-            I[b, E.LEGACY_PRV] = a
-    del f["cells"], f["I"]
-    f.create_dataset("head", data=head)
-    f.create_dataset("I", data=I)
 
 
 def test_version_1_checkpoint_with_an_event_heap_continues_bitwise(tmp_path):
@@ -294,12 +273,11 @@ def test_version_1_checkpoint_with_an_event_heap_continues_bitwise(tmp_path):
     a.advance_to(scene.t_of(1.0))
     a.save_checkpoint(tmp_path / "c.h5")
     with h5py.File(tmp_path / "c.h5", "r+") as f:
-        assert f.attrs["version"] == CHECKPOINT_VERSION == 3 and "hk" not in f
+        assert f.attrs["version"] == CHECKPOINT_VERSION == 2 and "hk" not in f
         f.attrs["version"] = 1
         key = np.minimum(f["Q"][:, E.CT], f["Q"][:, E.XT])
         f.create_dataset("hk", data=np.sort(key))
         f.create_dataset("hid", data=np.argsort(key, kind="stable"))
-        _as_linked_lists(f, a.nc**2)
     b = Simulation.from_checkpoint(tmp_path / "c.h5")
     t2 = scene.t_of(8.0)
     a.advance_to(t2)
@@ -307,43 +285,9 @@ def test_version_1_checkpoint_with_an_event_heap_continues_bitwise(tmp_path):
     np.testing.assert_array_equal(a.positions, b.positions)
     np.testing.assert_array_equal(a.collision_counts, b.collision_counts)
     with h5py.File(tmp_path / "c.h5", "r+") as f:
-        f.attrs["version"] = 4
-    with pytest.raises(ValueError, match="version 4"):
+        f.attrs["version"] = 3
+    with pytest.raises(ValueError, match="version 3"):
         Simulation.from_checkpoint(tmp_path / "c.h5")
-
-
-@pytest.mark.parametrize("dimension", [2, 3])
-def test_version_2_checkpoint_with_linked_cell_lists_continues_bitwise(tmp_path, dimension):
-    """Version 2 stored the cells as linked lists (head, I's NXT/PRV); they are read back into cell
-    rows of the same scan order, which decides exact ties between candidates: the run continues bit
-    for bit (re-sorted rows included)."""
-    import h5py
-
-    kw = {"dimension": 3} if dimension == 3 else {}
-    scene = Scene(n_particles=1500, packing_fraction=0.25, restitution=0.7, tc=1e-5, seed=9, **kw)
-    a = Simulation(scene, bookkeeping={"counts"})
-    a._resort = True
-    a._resort_after = 0
-    a.equilibrate(5)
-    a.advance_to(scene.t_of(30.0))
-    a.save_checkpoint(tmp_path / "c.h5")
-    with h5py.File(tmp_path / "c.h5", "r+") as f:
-        f.attrs["version"] = 2
-        _as_linked_lists(f, a.nc**dimension)
-    b = Simulation.from_checkpoint(tmp_path / "c.h5")
-    b._resort = True
-    b._resort_after = 0
-    ncell = a.nc**dimension
-    np.testing.assert_array_equal(E.cell_counts(a.cells, ncell), E.cell_counts(b.cells, ncell))
-    w = E.cell_rows(b.cells, ncell).shape[1]
-    np.testing.assert_array_equal(E.cell_rows(a.cells, ncell)[:, :w], E.cell_rows(b.cells, ncell))
-    assert np.all(E.cell_rows(a.cells, ncell)[:, w:] == -1)
-    t2 = scene.t_of(60.0)
-    a.advance_to(t2)
-    b.advance_to(t2)
-    assert a.collisions == b.collisions
-    np.testing.assert_array_equal(a.positions, b.positions)
-    np.testing.assert_array_equal(a.collision_counts, b.collision_counts)
 
 
 def test_collision_counts_survive_int32_counter_wrap_around():
@@ -479,80 +423,3 @@ def test_checkpoint_of_a_resorted_run_continues_bitwise(tmp_path):
     assert a.collisions == b.collisions
     np.testing.assert_array_equal(a.positions, b.positions)
     np.testing.assert_array_equal(a.velocities, b.velocities)
-
-
-@pytest.mark.parametrize("dimension", [2, 3])
-def test_cell_capacity_bounds_the_members_of_packed_cells(dimension):
-    """E.cell_capacity is a bound: the densest states (a compressed lattice, every cell full) never
-    exceed it; the default geometry holds 4 disks or 8 spheres."""
-    for nu in (0.05, 0.25, 0.45) if dimension == 2 else (0.1, 0.25, 0.35):
-        kw = {"dimension": 3} if dimension == 3 else {}
-        scene = Scene(n_particles=2000, packing_fraction=nu, seed=2, **kw)
-        sim = Simulation(scene, neighbour_list=False) if dimension == 3 else Simulation(scene)
-        cap = E.cell_capacity(sim.w, scene.diameter, dimension, scene.n_particles)
-        ncell = sim.nc**dimension
-        assert E.cell_rows(sim.cells, ncell).shape[1] == cap  # not grown
-        assert int(E.cell_counts(sim.cells, ncell).max()) <= cap
-        if nu == 0.25:
-            assert cap == (4 if dimension == 2 else 8)
-    # the pigeonhole bound is tight for a square of side < sqrt(2) d: its 4 corners
-    assert E.cell_capacity(1.2, 1.0, 2, 100) == 4
-    assert E.cell_capacity(1.4, 1.0, 2, 100) == 4
-    assert E.cell_capacity(1.42, 1.0, 2, 100) == 9
-    assert E.cell_capacity(1.1, 1.0, 3, 100) == 8
-    assert E.cell_capacity(1.1, 1.0, 3, 5) == 5
-
-
-@pytest.mark.parametrize("dimension", [2, 3])
-def test_cells_hold_every_particle_once_in_row_order_after_a_build(dimension):
-    kw = {"dimension": 3} if dimension == 3 else {}
-    scene = Scene(n_particles=800, packing_fraction=0.25, restitution=0.8, tc=1e-5, seed=4, **kw)
-    sim = Simulation(scene)
-    sim.equilibrate(3)
-    sim.advance_to(scene.t_of(5.0))
-    ncell = sim.nc**dimension
-    counts, rows = E.cell_counts(sim.cells, ncell), E.cell_rows(sim.cells, ncell)
-    members = np.concatenate([rows[c, : counts[c]] for c in range(ncell)])
-    np.testing.assert_array_equal(np.sort(members), np.arange(scene.n_particles))
-    for c in range(ncell):
-        m = counts[c]
-        assert np.all(sim.I[rows[c, :m], E.CELL] == c)
-        assert np.all(rows[c, m:] == -1)
-    E.build_cells(sim.P, sim.I, sim.nc, sim.w, sim.cells)  # scanned from the last member: row order
-    for c in range(ncell):
-        assert np.all(np.diff(rows[c, : counts[c]]) < 0)
-
-
-@pytest.mark.parametrize("dimension", [2, 3])
-def test_full_cells_grow_and_change_no_result(dimension):
-    """A cell's row holds E.cell_capacity members; with rows too short (here: 1 member), the build
-    widens them, and (rows cut to the fullest cell's count) a crossing into a full cell stops the
-    loop with CELL_FULL, nothing of the event done, the rows grow and the run goes on: bit for bit
-    the run with rows of the full capacity."""
-    kw = {"dimension": 3} if dimension == 3 else {}
-    scene = Scene(n_particles=600, packing_fraction=0.25, restitution=0.8, tc=1e-5, seed=11, **kw)
-    runs = []
-    for short in (False, True):
-        sim = Simulation(scene, bookkeeping={"counts", "virial"})
-        if short:
-            ncell = sim.nc**dimension
-            sim.cells = E.cells_alloc(ncell, 1)
-            sim._rebuild()
-            m = int(E.cell_counts(sim.cells, ncell).max())
-            assert E.cell_rows(sim.cells, ncell).shape[1] >= m > 1  # grown to hold the fullest cell
-            short = E.cells_alloc(ncell, m)  # no room left in the fullest cells
-            E.cell_counts(short, ncell)[:] = E.cell_counts(sim.cells, ncell)
-            E.cell_rows(short, ncell)[:] = E.cell_rows(sim.cells, ncell)[:, :m]
-            E.cells_sync_first(short, ncell)
-            sim.cells = short
-            start = m
-        sim.equilibrate(5)
-        sim.advance_to(scene.t_of(20.0))
-        runs.append(sim)
-    a, b = runs
-    assert E.cell_rows(b.cells, b.nc**dimension).shape[1] > start  # a crossing found its cell full
-    assert a.collisions == b.collisions and a.crossings == b.crossings
-    np.testing.assert_array_equal(a.positions, b.positions)
-    np.testing.assert_array_equal(a.velocities, b.velocities)
-    np.testing.assert_array_equal(a.collision_counts, b.collision_counts)
-    assert a.virial_sum == b.virial_sum
