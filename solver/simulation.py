@@ -422,6 +422,7 @@ class Simulation:
         c_start = int(self.stats[E.S_COLL])
         sync_every = max(50 * self.scene.n_particles, 100_000)
         no_limit = 1 << 62
+        pending = None  # events left to the call that stopped at a full list
         while True:
             t_rel = t_stop_abs - self.t0
             max_events = no_limit
@@ -430,6 +431,9 @@ class Simulation:
                 if left <= 0:
                     break
                 max_events = max(left, 1)  # an event makes at most one collision
+            if pending is not None:  # go on as that call would have (the same MAX_EVENTS stop and sync)
+                max_events = pending
+                pending = None
             args = (
                 self.P,
                 self.Q,
@@ -467,6 +471,7 @@ class Simulation:
                 )
                 if status == E.LIST_FULL:  # nothing of the event done: more room, then on
                     self._grow_lists()
+                    pending = max_events - n_ev
                     continue
             else:
                 status, n_ev = kernel(*args)
