@@ -869,6 +869,19 @@ def _pair_counts_stencil(x, L, edges):
     return counts
 
 
+@njit(inline="always", **JIT)
+def _z6(dx, dy, q2):
+    """``(Re, Im)`` of exp(6 i theta) for the bond (dx, dy) with ``q2 = dx^2 + dy^2``, without
+    trigonometric functions: ((dx + i dy) / r)^6 = z^6 / r^6 with z^2 = p + i w and z^4 = u + i e.
+    One definition for :func:`bond_order` and the sweeps, so every one gets the same bits."""
+    p = dx * dx - dy * dy
+    w = 2.0 * dx * dy
+    u = p * p - w * w
+    e = 2.0 * p * w
+    r6 = q2 * q2 * q2
+    return (u * p - e * w) / r6, (u * w + e * p) / r6
+
+
 @njit(**JIT)
 def bond_order(order, pa, pb, pdx, pdy, rcut):
     """psi6 of every particle over its neighbours within ``rcut`` (distance ``<= rcut``), from the
@@ -890,14 +903,7 @@ def bond_order(order, pa, pb, pdx, pdy, rcut):
         r2 = dx * dx + dy * dy
         if r2 > r2c or r2 == 0.0:
             continue
-        # exp(6 i theta) = ((dx + i dy)/r)^6, without trigonometric functions
-        a = dx * dx - dy * dy  # z^2 = (a + i b) r^2
-        b = 2.0 * dx * dy
-        c = a * a - b * b  # z^4
-        e = 2.0 * a * b
-        r6 = r2 * r2 * r2
-        c6 = (c * a - e * b) / r6  # z^6 = z^4 z^2
-        s6 = (c * b + e * a) / r6
+        c6, s6 = _z6(dx, dy, r2)  # exp(6 i theta) = ((dx + i dy)/r)^6, without trigonometric functions
         i = pa[k]
         j = pb[k]
         # the bond j -> i is the opposite direction: exp(6 i (theta + pi)) = exp(6 i theta)
@@ -1043,14 +1049,7 @@ def bond_order_sweep(x, L, rcut):
                     dy = (ys[a2] - ya) + 0.0
                     q2 = dx * dx + dy * dy
                     if q2 <= r2 and q2 != 0.0:
-                        # exp(6 i theta) = ((dx + i dy)/r)^6, the arithmetic of bond_order
-                        p = dx * dx - dy * dy
-                        w = 2.0 * dx * dy
-                        u = p * p - w * w
-                        e = 2.0 * p * w
-                        r6 = q2 * q2 * q2
-                        c6 = (u * p - e * w) / r6
-                        s6 = (u * w + e * p) / r6
+                        c6, s6 = _z6(dx, dy, q2)
                         sre[a] += c6
                         sim[a] += s6
                         sre[a2] += c6
@@ -1075,14 +1074,7 @@ def bond_order_sweep(x, L, rcut):
                             dy = (yb - ya) + ey
                             q2 = dx * dx + dy * dy
                             if q2 <= r2 and q2 != 0.0:
-                                # exp(6 i theta) = ((dx + i dy)/r)^6, the arithmetic of bond_order
-                                p = dx * dx - dy * dy
-                                w = 2.0 * dx * dy
-                                u = p * p - w * w
-                                e = 2.0 * p * w
-                                r6 = q2 * q2 * q2
-                                c6 = (u * p - e * w) / r6
-                                s6 = (u * w + e * p) / r6
+                                c6, s6 = _z6(dx, dy, q2)
                                 sre[a] += c6
                                 sim[a] += s6
                                 sre[b] += c6
@@ -1093,14 +1085,7 @@ def bond_order_sweep(x, L, rcut):
                             dy = (yb - ya2) + ey
                             q2 = dx * dx + dy * dy
                             if q2 <= r2 and q2 != 0.0:
-                                # exp(6 i theta) = ((dx + i dy)/r)^6, the arithmetic of bond_order
-                                p = dx * dx - dy * dy
-                                w = 2.0 * dx * dy
-                                u = p * p - w * w
-                                e = 2.0 * p * w
-                                r6 = q2 * q2 * q2
-                                c6 = (u * p - e * w) / r6
-                                s6 = (u * w + e * p) / r6
+                                c6, s6 = _z6(dx, dy, q2)
                                 sre[a2] += c6
                                 sim[a2] += s6
                                 sre[b] += c6
@@ -1125,14 +1110,7 @@ def bond_order_sweep(x, L, rcut):
                         dy = (ys[b] - ya) + ey
                         q2 = dx * dx + dy * dy
                         if q2 <= r2 and q2 != 0.0:
-                            # exp(6 i theta) = ((dx + i dy)/r)^6, the arithmetic of bond_order
-                            p = dx * dx - dy * dy
-                            w = 2.0 * dx * dy
-                            u = p * p - w * w
-                            e = 2.0 * p * w
-                            r6 = q2 * q2 * q2
-                            c6 = (u * p - e * w) / r6
-                            s6 = (u * w + e * p) / r6
+                            c6, s6 = _z6(dx, dy, q2)
                             sre[a] += c6
                             sim[a] += s6
                             sre[b] += c6
@@ -1203,14 +1181,7 @@ def _bond_order_stencil_sweep(x, L, rcut):
                         dy = _min_image(ys[b] - ya, L, hb)
                         q2 = dx * dx + dy * dy
                         if q2 <= r2 and q2 != 0.0:
-                            # exp(6 i theta) = ((dx + i dy)/r)^6, the arithmetic of bond_order
-                            p = dx * dx - dy * dy
-                            w = 2.0 * dx * dy
-                            u = p * p - w * w
-                            e = 2.0 * p * w
-                            r6 = q2 * q2 * q2
-                            c6 = (u * p - e * w) / r6
-                            s6 = (u * w + e * p) / r6
+                            c6, s6 = _z6(dx, dy, q2)
                             sre[a] += c6
                             sim[a] += s6
                             sre[b] += c6
