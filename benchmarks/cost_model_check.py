@@ -34,7 +34,7 @@ def main() -> None:
             tau = ds["tau"].values
             collisions = ds["collisions"].values.astype(float)
         n = int(run.params["n_particles"])
-        equilibration = float(run.params.get("equilibrate", 0)) * n / 2
+        equilibration = run.equilibrate * n / 2
         total = equilibration + collisions[-1]
         picks = [k for k in np.searchsorted(tau, [1, 10, 100, 300, 600]) if k < len(tau)]
         fractions = " ".join(

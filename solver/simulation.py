@@ -263,9 +263,6 @@ class Simulation:
         self.I = np.ascontiguousarray(self.I[order])
         self.ccount0 = self.ccount0[order]
         self.streak = self.streak[order]
-        if self.neighbour_list:  # rebuilt below
-            self.nbr = np.ascontiguousarray(self.nbr[order])
-            self.cen = np.ascontiguousarray(self.cen[order])
         self.rank = np.arange(self.scene.n_particles, dtype=E.INDEX)  # the rows' order from here on
         self._ranked = False  # rank == row: the kernels break ties by row, without the rank lookups
         self._rebuild()
@@ -379,7 +376,7 @@ class Simulation:
     def _list_capacity(self) -> int:
         """Initial capacity of a neighbour list: 1.5 times the mean length 8 nu (1 + delta / d)^3 of
         equal spheres, plus 6 (grown when a list needs more, :meth:`_grow_lists`)."""
-        mean = 8.0 * self.scene.packing_fraction * (1.0 + 2.0 * self._rs / (2.0 * self._rmax)) ** 3
+        mean = 8.0 * self.scene.packing_fraction * (1.0 + self._rs / self._rmax) ** 3
         return int(math.ceil(1.5 * mean)) + 6
 
     def _grow_lists(self, need=0):
@@ -590,13 +587,14 @@ class Simulation:
             self.P[rows, E.VZ] = vel[:, 2]
         self.P[:, E.TL] = 0.0
         if self.neighbour_list:
-            self._rebuild()  # the lists, which the overlap check uses
+            self._rebuild()  # the overlap check reads the centres' cells that build_nl makes
         else:
             E.build_cells(self.P, self.I, self.nc, self.w, self.head)
         gap = float(self._min_pair_gap())
         if gap < -1e-12 * self.scene.diameter:
             raise ValueError(f"set_state: positions overlap by {-gap / self.scene.diameter:.3g} diameters")
-        self._rebuild()
+        if not self.neighbour_list:
+            self._rebuild()
 
     # ---- observables --------------------------------------------------------------------
     @property
