@@ -686,10 +686,11 @@ def _die_with_parent(parent_pid: int) -> None:
         os._exit(1)
 
 
-def _warm_up() -> None:
+def warm_up() -> None:
     """Import the engine and writers and load the usual numba kernels (from the on-disk cache)
     before the first run arrives: it overlaps with the MPI set-up, and run wall times then
-    measure runs, not compilation."""
+    measure runs, not compilation. A failure (e.g. a solver tree without
+    ``solver.probes.warm_up``) is left to show up in the first run."""
     try:
         import netCDF4  # noqa: F401
 
@@ -717,7 +718,7 @@ def child_main(conn, directory: str, rank: int, host: str, parent_pid: int) -> N
     signal.signal(signal.SIGTERM, request_stop)  # first: the coordinator may forward it at any time
     _die_with_parent(parent_pid)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    _warm_up()
+    warm_up()
     last = [0.0]
 
     def progress(d: RunProgress) -> None:

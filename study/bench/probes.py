@@ -282,34 +282,20 @@ def _first_call_rows(log: Log) -> dict:
     return out
 
 
-def _helper_warm_up() -> None:
-    """What a campaign's helper process does before its first run (the runner's warm-up in
-    ``study/runner.py``): the engine's usual kernels on a tiny scene, then
-    :func:`solver.probes.warm_up` where the tree has it (a tree of an older commit may not)."""
-    import solver.probes
-    from solver import Scene, Simulation
-
-    scene = Scene(16, packing_fraction=0.1, restitution=0.9, tc=1e-5)
-    sim = Simulation(scene, bookkeeping={"counts"})
-    sim.equilibrate(1)
-    sim.advance_to(float(scene.t_of(0.01)))
-    probes_warm_up = getattr(solver.probes, "warm_up", None)
-    if probes_warm_up is not None:
-        probes_warm_up()
-
-
 def _demo_run(r: float, log: Log, warm_up: bool = True) -> dict:
     """One run of jobs/demo.toml (seed 0, restitution r) as the runner makes it (equilibration,
     sample 0, then advance and sample on the tau grid), with the CPU time of the event loop and of
     every probe kept apart. ``warm_up``: first (untimed) the warm-up of a helper process
-    (:func:`_helper_warm_up`), as a campaign's runs find them; without it the run pays the loading
+    (:func:`study.runner.warm_up`), as a campaign's runs find them; without it the run pays the loading
     of the kernels it calls first (see :func:`_first_call_rows` for that once-per-process cost)."""
     from solver import Scene, Simulation
     from solver.probes import make_probes
     from study.spec import Sampling
 
     if warm_up:
-        _helper_warm_up()
+        from study.runner import warm_up as helper_warm_up
+
+        helper_warm_up()
 
     d = DEMO
     scene = Scene(
