@@ -40,9 +40,10 @@ import time
 import traceback
 from pathlib import Path
 
-EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_LOCKED = 0, 1, 2, 3
-#: ``study run`` stopped by SIGTERM with work left (runs in flight checkpointed): resubmit (EX_TEMPFAIL).
-EXIT_RESUBMIT = 75
+# the campaign's exit codes (``study run`` stopped by SIGTERM with work left: EXIT_RESUBMIT, 75)
+from study.stopping import EXIT_FAILED_RUNS as EXIT_FAILED
+from study.stopping import EXIT_LOCKED, EXIT_OK, EXIT_RESUBMIT, EXIT_USAGE
+
 EXIT_INTERRUPTED = 130
 #: Every exit code of ``study`` (the epilog of ``study --help``; ``bench`` has its own, 0/1/2).
 EXIT_CODES = (

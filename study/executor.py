@@ -17,7 +17,7 @@ from typing import Any
 
 from study.record import RunRecord
 from study.spec import RunSpec
-from study.stopping import stop_requested
+from study.stopping import request_stop, stop_requested
 
 #: Prefixes of the launcher's per-rank variables, withheld from the helper processes.
 _LAUNCHER_ENV_PREFIXES = ("PMI_", "PMIX_", "OMPI_", "HYDRA_", "MPI_LOCAL")
@@ -117,10 +117,8 @@ class RunExecutor:
 
     def interrupt(self) -> None:
         """Ask the run in flight to checkpoint at its next sample and come back as a pending record
-        (SIGTERM to the helper process; in process, the flag of :func:`study.runner.request_stop`)."""
+        (SIGTERM to the helper process; in process, the flag of :func:`study.stopping.request_stop`)."""
         if self.in_process:
-            from study.runner import request_stop
-
             request_stop()
             return
         if self._current is None or self._proc is None or self._proc.pid is None:

@@ -57,29 +57,12 @@ from study import layout, runid
 from study.record import RunProgress, RunRecord
 from study.runid import canonical_json
 from study.spec import RunSpec
+from study.stopping import request_stop, stop_requested
 
 ProgressFn = Callable[[RunProgress], None]
 
 #: ``stop_reason`` of a run stopped by :func:`request_stop` (checkpointed, status pending).
 INTERRUPTED = "interrupted"
-
-# ---- stopping at a time limit (SIGTERM) ---------------------------------------------------------
-_stop = {"requested": False}
-
-
-def request_stop(*_signal_args) -> None:
-    """Ask the run in flight in this process to checkpoint at its next sample and stop (safe to call
-    from a signal handler: it only sets a flag)."""
-    _stop["requested"] = True
-
-
-def stop_requested() -> bool:
-    return _stop["requested"]
-
-
-def clear_stop() -> None:
-    _stop["requested"] = False
-
 
 _TAU_ATTRS = {
     "units": "1",

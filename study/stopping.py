@@ -1,7 +1,7 @@
 """Exit codes of a campaign and stopping on SIGTERM (a batch system's time limit).
 
-:func:`stop_on_sigterm` turns SIGTERM into a request to stop (:func:`study.runner.request_stop`):
-no run is handed out any more, the runs in flight checkpoint at their next sample, and the campaign
+:func:`stop_on_sigterm` turns SIGTERM into a request to stop (:func:`request_stop`): no run is
+handed out any more, the runs in flight checkpoint at their next sample, and the campaign
 ends with :data:`EXIT_RESUBMIT`. Part of the campaign coordinator (:mod:`study.coordinator`).
 """
 
@@ -16,17 +16,35 @@ EXIT_OK, EXIT_FAILED_RUNS, EXIT_USAGE, EXIT_LOCKED = 0, 1, 2, 3
 EXIT_RESUBMIT = 75
 
 
+#: The stop flag of this process: set by :func:`request_stop` (a signal handler), polled by the
+#: coordinator's loops and by a run in flight (:func:`study.runner.execute_run`, at each sample).
+_stop = {"requested": False}
+
+
+def request_stop(*_signal_args) -> None:
+    """Ask the run in flight in this process to checkpoint at its next sample and stop (safe to call
+    from a signal handler: it only sets a flag)."""
+    _stop["requested"] = True
+
+
+def stop_requested() -> bool:
+    """True once a stop was requested in this process."""
+    return _stop["requested"]
+
+
+def clear_stop() -> None:
+    _stop["requested"] = False
+
+
 @contextmanager
 def stop_on_sigterm():
-    """While active, SIGTERM asks this process to stop the campaign (:func:`study.runner.request_stop`;
-    the loops poll :func:`study.runner.stop_requested`) instead of killing it. The handler only sets
-    a flag; the previous handler is restored afterwards. Outside the main thread (where Python cannot
-    install handlers) it does nothing."""
-    from study import runner
-
-    runner.clear_stop()
+    """While active, SIGTERM asks this process to stop the campaign (:func:`request_stop`; the loops
+    poll :func:`stop_requested`) instead of killing it. The handler only sets a flag; the previous
+    handler is restored afterwards. Outside the main thread (where Python cannot install handlers)
+    it does nothing."""
+    clear_stop()
     try:
-        previous = signal.signal(signal.SIGTERM, runner.request_stop)
+        previous = signal.signal(signal.SIGTERM, request_stop)
     except ValueError:  # not the main thread
         yield
         return
@@ -34,10 +52,3 @@ def stop_on_sigterm():
         yield
     finally:
         signal.signal(signal.SIGTERM, previous)
-
-
-def stop_requested() -> bool:
-    """True once a stop was requested in this process (:func:`study.runner.stop_requested`)."""
-    from study import runner
-
-    return runner.stop_requested()
