@@ -73,11 +73,6 @@ from study.stopping import (
     stop_on_sigterm,
 )
 
-#: The names these classes and functions had in this module before the split (tests, scripts).
-_Coordinator = MpiCoordinator
-_LocalCoordinator = LocalCoordinator
-_clean_stale_temporaries = clean_stale_temporaries
-
 __all__ = [
     "EXIT_FAILED_RUNS",
     "EXIT_LOCKED",

@@ -25,12 +25,11 @@ from study import catalogue as cat
 from study import io as study_io
 from study import layout
 from study.comm import polite_barrier
-from study.executor import RunExecutor
 from study.progress import ProgressDisplay, format_duration
 from study.record import RunProgress, RunRecord
 from study.runid import canonical_json
 from study.spec import CampaignSpec, RunSpec, SpecError, load_spec, runs_by_cost
-from study.stopping import EXIT_FAILED_RUNS, EXIT_OK, EXIT_RESUBMIT
+from study.stopping import EXIT_FAILED_RUNS, EXIT_OK, EXIT_RESUBMIT, stop_requested
 
 
 @dataclass
@@ -141,8 +140,8 @@ def prepare(
 # ---- the coordinator's state (rank 0) -------------------------------------------------------------
 class CoordinatorBase:
     """Rank 0's queue and bookkeeping. A subclass hands a run to a rank (:meth:`_send`), stops the
-    runs in flight (:meth:`begin_stop`, called when a run comes back checkpointed) and runs the
-    loop."""
+    runs in flight (:meth:`_stop_in_flight`, from :meth:`begin_stop`: on SIGTERM, or when a run comes
+    back checkpointed) and runs the loop."""
 
     def __init__(
         self,
@@ -151,7 +150,6 @@ class CoordinatorBase:
         directory: Path,
         catalogue: cat.Catalogue,
         todo: list[RunSpec],
-        executor: RunExecutor,
         display: ProgressDisplay | None,
     ):
         self.comm = comm
@@ -159,19 +157,15 @@ class CoordinatorBase:
         self.directory = directory
         self.cat = catalogue
         self.queue = deque(todo)
-        self.executor = executor
         self.display = display
-        self.hosts = {0: executor.host}
-        self.active = set(range(1, comm.size))  # workers not yet told to stop
+        self.hosts: dict[int, str] = {}  # rank -> host, set by the subclass
         self.running: dict[str, dict] = {}  # run_id -> {"rank", "cost", "fraction", "collisions"}
         self.attempts = {r.run_id: (self.cat.get(r.run_id).attempts or 0) for r in todo}
         self.records: list[RunRecord] = []
         self.runs_by_rank: dict[int, int] = {}
         self.updates: dict[str, dict] = {}
         self.cost_total = sum(r.expected_cost() for r in spec.runs)
-        self.cost_done_before = sum(r.expected_cost() for r in spec.runs) - sum(
-            r.expected_cost() for r in todo
-        )
+        self.cost_done_before = self.cost_total - sum(r.expected_cost() for r in todo)
         self.cost_done_session = 0.0
         self.collisions_session = 0.0
         self.t_start = time.monotonic()
@@ -181,7 +175,6 @@ class CoordinatorBase:
         self._last_show = -1e9
         self.stopping = False  # SIGTERM (or an interrupted run): hand out nothing more
         self.n_interrupted = 0  # runs in flight that came back checkpointed (pending)
-        self._own_interrupted = False
 
     # -- bookkeeping --
     def _update(self, run_id: str, **values) -> None:
@@ -263,7 +256,28 @@ class CoordinatorBase:
     def _send(self, rank: int, run: RunSpec, attempt: int) -> None:
         raise NotImplementedError
 
+    # -- stopping --
+    def check_stop(self) -> None:
+        """On SIGTERM (to this process, or to a helper that came back with a checkpointed run): hand
+        out nothing more and have every run in flight checkpoint at its next sample. Idempotent."""
+        if not self.stopping and stop_requested():
+            self.begin_stop()
+
     def begin_stop(self) -> None:
+        """Empty the queue (those runs stay pending) and stop the runs in flight
+        (:meth:`_stop_in_flight`). Idempotent."""
+        if self.stopping:
+            return
+        self.stopping = True
+        self.queue.clear()
+        self._stop_in_flight()
+        if self.display is not None:
+            lead = "\n" if self.display.enabled else ""
+            self.display.stream.write(
+                f"{lead}study: stopping (SIGTERM): checkpointing {len(self.running)} run(s) in flight\n"
+            )
+
+    def _stop_in_flight(self) -> None:
         raise NotImplementedError
 
     def on_progress(self, d: RunProgress) -> None:
@@ -345,6 +359,14 @@ def open_campaign(
         total=len(spec.runs),
     )
     return spec, catalogue, todo
+
+
+def warn_invalid(spec: CampaignSpec, stream) -> None:
+    """A warning line for every run whose scene is impossible (it will fail, the others run)."""
+    for run, msg in spec.invalid:
+        stream.write(
+            f"study: warning: {run.label} ({run.run_id[:12]}) has an impossible scene and will fail: {msg}\n"
+        )
 
 
 def with_wall_time(spec: CampaignSpec, seconds: float) -> CampaignSpec:

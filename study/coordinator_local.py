@@ -18,11 +18,11 @@ from pathlib import Path
 from study import io as study_io
 from study import layout
 from study.comm import SerialComm
-from study.coordinator_base import CampaignResult, CoordinatorBase, conclude, open_campaign
+from study.coordinator_base import CampaignResult, CoordinatorBase, conclude, open_campaign, warn_invalid
 from study.executor import RunExecutor
 from study.progress import ProgressDisplay, format_duration
 from study.spec import CampaignSpec, RunSpec
-from study.stopping import stop_on_sigterm, stop_requested
+from study.stopping import stop_on_sigterm
 
 
 class LocalComm(SerialComm):
@@ -53,37 +53,18 @@ class LocalCoordinator(CoordinatorBase):
     coordinator (:class:`study.coordinator_base.CoordinatorBase`)."""
 
     def __init__(self, comm, spec, directory, catalogue, todo, executors: list[RunExecutor], display):
-        super().__init__(comm, spec, directory, catalogue, todo, executors[0], display)
+        super().__init__(comm, spec, directory, catalogue, todo, display)
         self.executors = list(executors)
         self.hosts = {rank: ex.host for rank, ex in enumerate(self.executors)}
-        self.active = set()  # no MPI workers to stop
 
     def _send(self, rank: int, run: RunSpec, attempt: int) -> None:
         self.executors[rank].submit(run, attempt)
 
-    def handle_messages(self) -> bool:
-        return False
-
-    # -- stopping: the MPI path's, with the helpers in place of the worker ranks --
-    def check_stop(self) -> None:
-        """On SIGTERM (to this process, or to a helper that came back with a checkpointed run): hand
-        out nothing more and have every run in flight checkpoint at its next sample. Idempotent."""
-        if not self.stopping and stop_requested():
-            self.begin_stop()
-
-    def begin_stop(self) -> None:
-        if self.stopping:
-            return
-        self.stopping = True
-        self.queue.clear()
+    def _stop_in_flight(self) -> None:
+        """The MPI path's stop, with the helpers in place of the worker ranks."""
         for ex in self.executors:
             if ex.busy:
                 ex.interrupt()  # SIGTERM to its helper (a helper signalled already ignores a second)
-        if self.display is not None:
-            lead = "\n" if self.display.enabled else ""
-            self.display.stream.write(
-                f"{lead}study: stopping (SIGTERM): checkpointing {len(self.running)} run(s) in flight\n"
-            )
 
     def loop(self) -> None:
         while True:
@@ -205,9 +186,7 @@ def _make_display(progress, total: int, stream, desc: str) -> ProgressDisplay:
         return TqdmDisplay(total, stream=stream, desc=desc)
     if progress == "quiet":
         return _QuietDisplay(total, stream=stream)
-    if progress is None or isinstance(progress, bool):
-        return ProgressDisplay(total, stream=stream, enabled=progress)
-    raise ValueError(f"progress = {progress!r}: allowed 'tqdm', 'quiet', True, False or None")
+    return ProgressDisplay(total, stream=stream, enabled=progress)  # None or a bool (run_local checks)
 
 
 def run_local(
@@ -282,7 +261,6 @@ def run_local(
         raise ValueError(f"progress = {progress!r}: allowed 'tqdm', 'quiet', True, False or None")
     # started first: the helpers' imports and kernel loading overlap with the preparation
     executors = [RunExecutor(directory, rank, host, in_process=in_process) for rank in range(workers)]
-    co = None
     try:
         for ex in executors:
             ex.start()
@@ -294,11 +272,7 @@ def run_local(
             )
             if not Path(spec.path).is_file():  # TOML text or a dict: the copy in the directory is its file
                 catalogue.set_meta(spec=str((directory / layout.SPEC_COPY).resolve()))
-            for run, msg in spec.invalid:
-                stream.write(
-                    f"study: warning: {run.label} ({run.run_id[:12]}) has an impossible scene and will "
-                    f"fail: {msg}\n"
-                )
+            warn_invalid(spec, stream)
             display = _make_display(progress, len(spec.runs), stream, spec.name)
             co = LocalCoordinator(comm, spec, directory, catalogue, todo, executors, display)
             loop_started = time.time()

@@ -18,7 +18,7 @@ from pathlib import Path
 from study import catalogue as cat
 from study import io as study_io
 from study.comm import backoff, get_comm, polite_barrier, polite_recv, sleep_backoff
-from study.coordinator_base import CampaignResult, CoordinatorBase, conclude, open_campaign
+from study.coordinator_base import CampaignResult, CoordinatorBase, conclude, open_campaign, warn_invalid
 from study.executor import RunExecutor
 from study.progress import ProgressDisplay
 from study.spec import CampaignSpec, RunSpec, SpecError
@@ -35,28 +35,25 @@ class MpiCoordinator(CoordinatorBase):
     """Rank 0 of an MPI campaign (or the one process without MPI): its own runs in its executor,
     the workers' over MPI."""
 
+    def __init__(self, comm, spec, directory, catalogue, todo, executor: RunExecutor, display):
+        super().__init__(comm, spec, directory, catalogue, todo, display)
+        self.executor = executor  # rank 0's own runs
+        self.hosts = {0: executor.host}
+        self.active = set(range(1, comm.size))  # workers not yet told to stop
+        self._own_interrupted = False
+
     # -- stopping --
     def check_stop(self) -> None:
-        """On SIGTERM: empty the queue (those runs stay pending), tell the workers with a run in
-        flight to checkpoint it (TAG_STOP) and interrupt the own run. Idempotent."""
-        if not self.stopping and stop_requested():
-            self.begin_stop()
+        """As the base class; and, once stopping, interrupt the own run (once)."""
+        super().check_stop()
         if self.stopping and self.executor.busy and not self._own_interrupted:
             self._own_interrupted = True
             self.executor.interrupt()
 
-    def begin_stop(self) -> None:
-        if self.stopping:
-            return
-        self.stopping = True
-        self.queue.clear()
+    def _stop_in_flight(self) -> None:
+        """Tell the workers with a run in flight to checkpoint it (TAG_STOP)."""
         for rank in sorted({i["rank"] for i in self.running.values() if i["rank"] != 0}):
             self.comm.send(None, dest=rank, tag=TAG_STOP)
-        if self.display is not None:
-            lead = "\n" if self.display.enabled else ""
-            self.display.stream.write(
-                f"{lead}study: stopping (SIGTERM): checkpointing {len(self.running)} run(s) in flight\n"
-            )
 
     def _send(self, rank: int, run: RunSpec, attempt: int) -> None:
         """Hand *run* to *rank*: rank 0's own executor, or an MPI worker."""
@@ -191,11 +188,7 @@ def run_campaign(
         if status[0] != EXIT_OK:
             return CampaignResult(status[0], message=status[1])
 
-        for run, msg in spec.invalid:
-            stream.write(
-                f"study: warning: {run.label} ({run.run_id[:12]}) has an impossible scene and will "
-                f"fail: {msg}\n"
-            )
+        warn_invalid(spec, stream)
         display = ProgressDisplay(len(spec.runs), stream=stream, enabled=show_progress)
         co = MpiCoordinator(comm, spec, directory, catalogue, todo, executor, display)
         loop_started = time.time()

@@ -22,7 +22,7 @@ import study
 from study import catalogue as cat
 from study import io as study_io
 from study import layout
-from study.coordinator import SerialComm, _LocalCoordinator, run_local
+from study.coordinator import LocalCoordinator, SerialComm, run_local
 from study.coordinator import run_campaign as run_collective
 from study.spec import CampaignSpec, SpecError, as_spec, load_spec, tomllib
 
@@ -204,7 +204,7 @@ def test_an_exception_in_the_parent_stops_the_workers_and_the_campaign_resumes(t
         calls.append(d.run_id)
         raise RuntimeError("boom in the coordinating process")
 
-    monkeypatch.setattr(_LocalCoordinator, "on_progress", boom)
+    monkeypatch.setattr(LocalCoordinator, "on_progress", boom)
     with pytest.raises(RuntimeError, match="boom in the coordinating process"):
         study.run_campaign(TINY, out, workers=2, quiet=True)
     assert calls, "the exception came from the campaign loop"

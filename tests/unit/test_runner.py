@@ -368,7 +368,7 @@ def test_a_failed_checkpoint_keeps_the_previous_one(runs, tmp_path):
 
 def test_stale_temporaries_are_cleaned_and_never_taken_for_runs(runs, campaign):
     from solver.atomic import temp_path
-    from study.coordinator import _clean_stale_temporaries
+    from study.coordinator import clean_stale_temporaries
 
     run = runs[0]
     execute_run(run, campaign)
@@ -385,7 +385,7 @@ def test_stale_temporaries_are_cleaned_and_never_taken_for_runs(runs, campaign):
         p.write_bytes(final.read_bytes())  # a complete-looking run file under a temporary name
     assert set(cat.scan_runs(campaign)) == {run.run_id}
     assert [p.name for p in layout.run_files(campaign)] == [final.name]
-    _clean_stale_temporaries(campaign)
+    clean_stale_temporaries(campaign)
     assert os.listdir(campaign / "runs") == [final.name]
 
 
