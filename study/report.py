@@ -546,39 +546,46 @@ def _structure_snapshot_figures(
     """Snapshots coloured by |psi6| (spheres: a slab coloured by q6) and the coarse-grained velocity
     field, one run per restitution."""
     for rv, path in _snapshot_runs(directory, ds):
-        run = f"run `{path.stem[:12]}`"
+        stem = path.stem[:12]
         if dimension == 3:
-            order = (
-                f"q6: r = {rv:g}, run {path.stem[:12]}",
-                f"snapshots_q6_r{rv:g}.png",
-                f"Spheres of the slab |z - L/2| < d coloured by q6 (r = {rv:g}, {run}) at the taus of "
-                "Fig. 1; grey: fewer neighbours within the cutoff than the order probe's min_neighbours "
-                "(q6 of a few bonds is large and says little).",
-            )
-            flow = (
-                f"flow field (plane z = L/2): r = {rv:g}, run {path.stem[:12]}",
-                f"Coarse-grained velocity field in the plane of boxes at z = L/2 (r = {rv:g}, {run}): "
-                "the z component of the vorticity in units of its rms (colour) and the in-plane velocity "
-                "averaged over blocks of boxes (arrows).",
+            rows = (
+                (
+                    _psi6_snapshot_figure,
+                    f"q6: r = {rv:g}, run {stem}",
+                    f"snapshots_q6_r{rv:g}.png",
+                    f"Spheres of the slab |z - L/2| < d coloured by q6 (r = {rv:g}, run `{stem}`) at the "
+                    "taus of Fig. 1; grey: fewer neighbours within the cutoff than the order probe's "
+                    "min_neighbours (q6 of a few bonds is large and says little).",
+                ),
+                (
+                    _flow_field_figure,
+                    f"flow field (plane z = L/2): r = {rv:g}, run {stem}",
+                    f"flow_field_r{rv:g}.png",
+                    f"Coarse-grained velocity field in the plane of boxes at z = L/2 (r = {rv:g}, run "
+                    f"`{stem}`): the z component of the vorticity in units of its rms (colour) and the "
+                    "in-plane velocity averaged over blocks of boxes (arrows).",
+                ),
             )
         else:
-            order = (
-                f"|psi6|: r = {rv:g}, run {path.stem[:12]}",
-                f"snapshots_psi6_r{rv:g}.png",
-                f"Disks coloured by |psi6| (r = {rv:g}, {run}) at the taus of Fig. 1; grey: fewer "
-                "neighbours than the order probe's min_neighbours (the |psi6| of a disk with one "
-                "neighbour is 1 and says nothing about order).",
+            rows = (
+                (
+                    _psi6_snapshot_figure,
+                    f"|psi6|: r = {rv:g}, run {stem}",
+                    f"snapshots_psi6_r{rv:g}.png",
+                    f"Disks coloured by |psi6| (r = {rv:g}, run `{stem}`) at the taus of Fig. 1; grey: "
+                    "fewer neighbours than the order probe's min_neighbours (the |psi6| of a disk with "
+                    "one neighbour is 1 and says nothing about order).",
+                ),
+                (
+                    _flow_field_figure,
+                    f"flow field: r = {rv:g}, run {stem}",
+                    f"flow_field_r{rv:g}.png",
+                    f"Coarse-grained velocity field (r = {rv:g}, run `{stem}`): vorticity in units of its "
+                    "rms (colour) and the velocity averaged over blocks of boxes (arrows).",
+                ),
             )
-            flow = (
-                f"flow field: r = {rv:g}, run {path.stem[:12]}",
-                f"Coarse-grained velocity field (r = {rv:g}, {run}): vorticity in units of its rms "
-                "(colour) and the velocity averaged over blocks of boxes (arrows).",
-            )
-        made = (
-            (_psi6_snapshot_figure(path, order[0]), order[1], order[2]),
-            (_flow_field_figure(path, flow[0]), f"flow_field_r{rv:g}.png", flow[1]),
-        )
-        for fig, name, caption in made:
+        for make, title, name, caption in rows:
+            fig = make(path, title)  # one figure alive at a time
             if fig is not None:
                 plots.save(fig, out / name)
                 figures.append((name, caption))
