@@ -7,11 +7,12 @@ continued. The data stay bit for bit those of an uninterrupted run.
 
 from __future__ import annotations
 
+import dataclasses
 import re
 
 import netCDF4
-import numpy as np
 import pytest
+from test_stop import _dirs, _same_series
 
 from solver import Simulation
 from study import catalogue as cat
@@ -46,12 +47,6 @@ def run():
     return parse_spec(SPEC, "history.toml").runs[0]
 
 
-def _campaign(tmp_path, name):
-    d = tmp_path / name
-    (d / "runs").mkdir(parents=True)
-    return d
-
-
 def _history(directory, run) -> list[str]:
     with netCDF4.Dataset(cat.run_file(directory, run.run_id)) as ds:
         return str(ds.getncattr("history")).splitlines()
@@ -72,16 +67,8 @@ def _stopped_after(run, directory, k, attempt):
     return rec
 
 
-def _same_data(a_dir, b_dir, run):
-    a = study_io.read_run(cat.run_file(a_dir, run.run_id))["variables"]
-    b = study_io.read_run(cat.run_file(b_dir, run.run_id))["variables"]
-    assert a.keys() == b.keys()
-    for name in a:
-        np.testing.assert_array_equal(a[name], b[name], err_msg=name)
-
-
 def test_a_run_in_one_session_has_one_line(run, tmp_path):
-    d = _campaign(tmp_path, "one")
+    (d,) = _dirs(tmp_path, "one")
     execute_run(run, d, host="hostA", rank=2)
     [line] = _history(d, run)
     when, text = LINE.fullmatch(line).groups()
@@ -91,7 +78,7 @@ def test_a_run_in_one_session_has_one_line(run, tmp_path):
 
 
 def test_a_run_resumed_twice_has_a_line_per_session(run, tmp_path):
-    ref, cut = _campaign(tmp_path, "ref"), _campaign(tmp_path, "cut")
+    ref, cut = _dirs(tmp_path, "ref", "cut")
     execute_run(run, ref)
     _stopped_after(run, cut, 1, attempt=1)
     _stopped_after(run, cut, 3, attempt=2)
@@ -110,19 +97,19 @@ def test_a_run_resumed_twice_has_a_line_per_session(run, tmp_path):
     )
     times = [LINE.fullmatch(x).group(1) for x in lines]
     assert times == sorted(times)
-    _same_data(ref, cut, run)  # the history is metadata: the data are those of one session
+    _same_series(ref, cut, run)  # the history is metadata: the data are those of one session
 
 
 def test_a_checkpoint_without_session_lines_still_gives_every_session_a_line(run, tmp_path):
-    d = _campaign(tmp_path, "old")
+    (d,) = _dirs(tmp_path, "old")
     _stopped_after(run, d, 2, attempt=1)
     ckpt = layout.checkpoint_file(d, run.run_id)
     sim = Simulation.from_checkpoint(ckpt)
     bk = Bookkeeping.from_extra(sim.checkpoint_extra)
     assert bk.history.count("\n") == 0 and "attempt 1, from the start" in bk.history
     # the bookkeeping as an earlier version wrote it: no session lines
-    older = {k: v for k, v in sim.checkpoint_extra.items()}
-    older.update(Bookkeeping(**{**bk.__dict__, "history": ""}).to_extra())
+    older = dict(sim.checkpoint_extra)
+    older.update(dataclasses.replace(bk, history="").to_extra())
     sim.save_checkpoint(ckpt, extra=older)
     execute_run(run, d, attempt=2)
     lines = _history(d, run)
