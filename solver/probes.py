@@ -266,22 +266,17 @@ class PairCorrelationProbe(Probe):
 
 
 class _IntervalCounts:
-    """Per-particle collision counts at the previous sample (memory shared by two probes)."""
+    """Per-particle collision counts and the time at the previous sample (the snapshot probe's
+    memory: the start of a rate window that opens at the previous sample)."""
 
     def __init__(self, n: int):
         self.prev_counts = np.zeros(n, dtype=np.int64)
         self.prev_t = 0.0
 
-    def advance(self, sim, counts: np.ndarray | None = None) -> tuple[np.ndarray, float]:
-        """Counts since the previous sample ((N,) int64) and the interval length (s); moves on.
-        ``counts``: ``sim.collision_counts`` if the caller has it already (not read again)."""
-        if counts is None:
-            counts = np.asarray(sim.collision_counts, dtype=np.int64)
-        delta = counts - self.prev_counts
-        dt = float(sim.t) - self.prev_t
+    def advance(self, sim, counts: np.ndarray) -> None:
+        """Move on to this sample: keep (a copy of) its ``counts`` ((N,) int64) and ``sim.t``."""
         self.prev_counts = counts.copy()
         self.prev_t = float(sim.t)
-        return delta, dt
 
     def get_state(self) -> dict[str, np.ndarray]:
         return {"prev_counts": self.prev_counts.copy(), "prev_t": np.array([self.prev_t])}
@@ -490,18 +485,11 @@ class CollisionCountProbe(Probe):
         return out
 
     def histogram(self, delta: np.ndarray) -> np.ndarray:
-        """Histogram ((n_bins,) int64) of per-particle counts ``delta`` (int64, >= 0)."""
+        """Histogram ((n_bins,) int64) of per-particle counts ``delta`` (int64, 0 <= delta < 2^32)."""
+        from solver.sample_kernels import count_histogram
+
         delta = np.asarray(delta, dtype=np.int64)
-        nt = self._table.size
-        if delta.size and int(delta.max()) < nt:
-            idx = self._table[delta]
-        else:
-            idx = np.where(
-                delta < nt,
-                self._table[np.minimum(delta, nt - 1)],
-                np.searchsorted(self._edges, delta, side="right") - 1,
-            )
-        return np.bincount(idx, minlength=self._edges.size - 1)
+        return count_histogram(delta, np.zeros_like(delta), self._table, self._edges)
 
     def window_start(self, t_prev, t_next):
         if self._dt is None:
@@ -516,12 +504,13 @@ class CollisionCountProbe(Probe):
     shares_sample_data = True
 
     def sample(self, sim, k, tau):
+        from solver.sample_kernels import count_histogram
+
         counts = self.sample_data(sim).collision_counts()  # read once per sample (also by snapshot)
-        # the engine's counters are 32-bit: a difference modulo 2^32 is the count (for int64, x % 2^32
-        # is x & (2^32 - 1), the same integers without numpy's integer division)
-        delta = (counts - self._start_counts) & (COUNT_TOP - 1)
+        # the engine's counters are 32-bit: a difference modulo 2^32 is the count; binned in the
+        # same pass (solver.sample_kernels.count_histogram)
         window = float(sim.t) - self._start_t
-        hist = self.histogram(delta)
+        hist = count_histogram(counts, self._start_counts, self._table, self._edges)
         self._start_counts = counts.copy()
         self._start_t = float(sim.t)
         out = {
@@ -529,7 +518,7 @@ class CollisionCountProbe(Probe):
             "collision_count_window": np.float64(window),
         }
         if self._overflow:
-            out["collision_count_overflow_fraction"] = np.float64(hist[-1] / max(1, delta.size))
+            out["collision_count_overflow_fraction"] = np.float64(hist[-1] / max(1, counts.size))
         return out
 
     def extra(self):

@@ -490,27 +490,10 @@ class FlowProbe(Probe):
         K = float(ke.sum())
         E = float(data.energy())
         K0 = float(getattr(sim, "K0", 0.0)) or (K / E if E > 0 else math.nan)
-        occ = cnt > 0
-        with np.errstate(invalid="ignore", divide="ignore"):
-            kcg = np.where(occ, 0.5 * (jx * jx + jy * jy) / mass, 0.0)
-            noise = np.where(cnt >= 2, (ke - kcg) / (cnt - 1), 0.0)
-        flow = float(np.sum(np.where(cnt >= 2, kcg - noise, 0.0))) / K0
-        # Fourier modes: the three fields in one call (each 2D transform is computed as on its own)
-        fx, fy, fr = np.fft.rfft2(np.stack([jx, jy, cnt.astype(np.float64)]))
-        jl = self._cx * fx + self._cy * fy
-        jt = self._cx * fy - self._cy * fx
-        norm = self._n / (2.0 * self._M * K0)
-        out = {
-            "flow_energy": np.float64(flow),
-            "thermal_energy": np.float64(E - flow),
-            "flow_energy_uncorrected": np.float64(float(kcg.sum()) / K0),
-            "transverse_spectrum": norm * self._shell_mean(jt.real**2 + jt.imag**2),
-            "longitudinal_spectrum": norm * self._shell_mean(jl.real**2 + jl.imag**2),
-            "structure_factor": self._shell_mean(fr.real**2 + fr.imag**2) / self._n,
-            "vortex_length": np.float64(self._vortex_length(occ, mass, jx, jy)),
-        }
+        out = self.values(cnt, mass, jx, jy, ke, E, K0)
         due = self._snap.due(tau)
         if due.size:
+            occ = cnt > 0
             with np.errstate(invalid="ignore", divide="ignore"):
                 ux = np.where(occ, jx / mass, np.nan)
                 uy = np.where(occ, jy / mass, np.nan)
@@ -521,21 +504,44 @@ class FlowProbe(Probe):
                 self._snap.fields["uy"][i] = uy
         return out
 
-    def _vortex_length(self, occ, mass, jx, jy):
-        """First zero of the transverse velocity correlation (in d), see the class docstring."""
-        nb = self._nb
-        w = occ.astype(np.float64)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            ux = np.where(occ, jx / mass, 0.0)
-            uy = np.where(occ, jy / mass, 0.0)
+    def values(self, cnt, mass, jx, jy, ke, E, K0):
+        """The variables of one sample (all but the snapshots) from the box fields of :meth:`fields`,
+        the energy E = K / K(0) and K(0)."""
+        from solver.sample_kernels import flow_grid, flow_spectra
 
+        # per box: kcg = |J|^2 / (2 M), the flow term with the noise removed, and the fields of the
+        # transforms (jx, jy, n; u_y, w along x; u_x, w along y, transposed)
+        kcg, fl, f = flow_grid(cnt, mass, jx, jy, ke)
+        flow = float(np.sum(fl)) / K0
+        # one real transform along the last axis for all seven fields (each row's transform is the
+        # one it gets alone), then along the second axis for jx, jy and n (their rfft2)
+        rows = np.fft.rfft(f, axis=2)
+        fx, fy, fr = np.fft.fft(rows[:3], axis=1)
+        sums = flow_spectra(fx, fy, fr, self._cx, self._cy, self._shell, self._wgt, self._smax + 1)
+        norm = self._n / (2.0 * self._M * K0)
+        return {
+            "flow_energy": np.float64(flow),
+            "thermal_energy": np.float64(E - flow),
+            "flow_energy_uncorrected": np.float64(float(kcg.sum()) / K0),
+            "transverse_spectrum": norm * (sums[0, : self._smax] / self._modes),
+            "longitudinal_spectrum": norm * (sums[1, : self._smax] / self._modes),
+            "structure_factor": (sums[2, : self._smax] / self._modes) / self._n,
+            "vortex_length": np.float64(self._vortex_length(rows[3:])),
+        }
+
+    def _vortex_length(self, rows):
+        """First zero of the transverse velocity correlation (in d), see the class docstring.
+
+        ``rows``: the transforms along the last axis of ``u_y, w`` (along x) and of ``u_x^T, w^T``
+        (along y), from :func:`solver.sample_kernels.flow_grid`'s fields."""
+        from solver.sample_kernels import power
+
+        nb = self._nb
         # the circular autocorrelations along x (of u_y and w) and along y (of u_x and w), each summed
-        # over the other axis: two transforms of two fields and one inverse of four (the same
-        # one-dimensional transforms and sums as one field at a time)
-        fa = np.fft.rfft(np.stack([uy, w]), axis=2)
-        fb = np.fft.rfft(np.stack([ux, w]), axis=1)
-        pa = np.sum(fa.real**2 + fa.imag**2, axis=1)
-        pb = np.sum(fb.real**2 + fb.imag**2, axis=2)
+        # over the other axis: the power of each transform, summed over the other axis, and one
+        # inverse of the four (the same one-dimensional transforms and sums as one field at a time)
+        pa = np.sum(power(rows[:2], False), axis=1)
+        pb = np.sum(power(rows[2:], True), axis=2)
         c_uy, c_w_x, c_ux, c_w_y = np.fft.irfft(np.concatenate([pa, pb]), n=nb)
         num = c_uy + c_ux  # u_y along x, u_x along y: the transverse components
         den = c_w_x + c_w_y

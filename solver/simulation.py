@@ -669,9 +669,11 @@ class Simulation:
     @property
     def collision_counts(self) -> np.ndarray:
         """(N,) int64 collisions of each particle since t = 0."""
-        # the int32 counters wrap around; their difference modulo 2**32 is the count
-        d = (self.I[:, E.CC] - self.ccount0).astype(np.uint32).astype(np.int64)
-        return self._external(d)
+        from solver.sample_kernels import counts_since
+
+        # the int32 counters wrap around; their difference modulo 2**32 is the count (one pass:
+        # the integers of (I[:, CC] - ccount0).astype(uint32).astype(int64) in particle order)
+        return counts_since(self.I, E.CC, self.ccount0, self.ids)
 
     @property
     def last_collision_times(self) -> np.ndarray:
@@ -690,11 +692,14 @@ class Simulation:
         return out
 
     def kinetic_energy(self) -> float:
-        """K = sum m v^2 / 2 (J)."""
-        P = self._in_rank_order(self.P)
-        if self.dimension == 3:
-            return 0.5 * float(np.sum((P[:, E.VX] ** 2 + P[:, E.VY] ** 2 + P[:, E.VZ] ** 2) / P[:, E.IMASS]))
-        return 0.5 * float(np.sum((P[:, E.VX] ** 2 + P[:, E.VY] ** 2) / P[:, E.IMASS]))
+        """K = sum m v^2 / 2 (J), summed in rank order (numpy's pairwise sum of the terms ``(v_x^2 +
+        v_y^2 [+ v_z^2]) / (1/m)`` of the rows in rank order, made in one pass by
+        :func:`solver.sample_kernels.kinetic_terms`)."""
+        from solver.sample_kernels import kinetic_terms
+
+        vz = E.VZ if self.dimension == 3 else -1
+        terms = kinetic_terms(self.P, self.rank, bool(getattr(self, "_ranked", False)), E.VX, E.VY, vz, E.IMASS)
+        return 0.5 * float(np.sum(terms))
 
     def energy(self) -> float:
         """E = K(t) / K(0) (Luding 2002, Eq. (3))."""

@@ -282,10 +282,9 @@ def test_flow_fourier_modes_of_the_stacked_fields_are_the_bits_of_one_field_at_a
         mass = cnt * 1.0
         jx, jy = rng.normal(size=(2, *shape)) * 10.0 ** rng.uniform(-8, 2) * (cnt > 0)
         ref = _flow_fourier_reference(p, cnt, mass, jx, jy, 1.0)
-        fx, fy, fr = np.fft.rfft2(np.stack([jx, jy, cnt.astype(np.float64)]))
-        assert np.array_equal(bits(fr), bits(np.fft.rfft2(cnt.astype(np.float64))))
-        got = p._vortex_length(cnt > 0, mass, jx, jy)
-        assert np.array_equal(bits(np.float64(got)), bits(ref["vortex_length"]))
+        got = p.values(cnt, mass, jx, jy, np.zeros(shape), 1.0, 1.0)
+        for key, val in ref.items():
+            assert np.array_equal(bits(np.asarray(got[key])), bits(np.asarray(val))), key
 
 
 def test_bond_order_sweep_is_the_pair_list_psi6_bit_for_bit(cooled):

@@ -1,0 +1,167 @@
+"""Numba kernels for the per-sample reads of the simulation and the small probes' arithmetic.
+
+Each kernel replaces a chain of numpy calls (each a pass over the data with a temporary) by one pass,
+and computes every value with the same floating-point operations in the same order as the numpy code
+it replaces, so the results are bit for bit those of that code (checked in
+tests/unit/test_sample_kernels.py against the numpy expressions). Where the numpy code ends in a
+reduction (``np.sum`` adds pairwise, ``np.add.reduce`` along a non-contiguous axis adds row by row),
+the kernel writes the terms and the caller keeps the numpy reduction.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from solver.jitconf import JIT
+
+
+@njit(**JIT)
+def kinetic_terms(P, rank, ranked, cvx, cvy, cvz, cim):
+    """``(v_x^2 + v_y^2 [+ v_z^2]) / P[:, cim]`` of every row of ``P`` ((N,) float64), row i at
+    position ``rank[i]`` when ``ranked`` (else at i); ``cvz < 0`` in 2D. ``0.5 * np.sum`` of it is
+    :meth:`solver.Simulation.kinetic_energy`: the terms of ``(P[:, VX] ** 2 + P[:, VY] ** 2) /
+    P[:, IMASS]`` of the rows in rank order (numpy's ``x ** 2`` is ``x * x``)."""
+    n = P.shape[0]
+    out = np.empty(n)
+    for i in range(n):
+        vx = P[i, cvx]
+        vy = P[i, cvy]
+        e = vx * vx + vy * vy
+        if cvz >= 0:
+            vz = P[i, cvz]
+            e = e + vz * vz
+        out[rank[i] if ranked else i] = e / P[i, cim]
+    return out
+
+
+@njit(**JIT)
+def counts_since(I, col, c0, ids):
+    """Collisions of each particle since the counters were ``c0`` ((N,) int64, particle order): the
+    int32 counters ``I[:, col]`` wrap around, so the count is their difference modulo 2^32 (the
+    integers of ``(I[:, col] - c0).astype(np.uint32).astype(np.int64)`` scattered by ``ids``)."""
+    n = ids.shape[0]
+    out = np.empty(n, dtype=np.int64)
+    for k in range(n):
+        out[ids[k]] = (np.int64(I[k, col]) - np.int64(c0[k])) & 0xFFFFFFFF
+    return out
+
+
+@njit(**JIT)
+def count_histogram(counts, start, table, edges):
+    """Histogram ((len(edges) - 1,) int64) of the counts since ``start``, ``(counts - start) mod
+    2^32`` (both (N,) int64): bin b holds ``edges[b] <= C < edges[b + 1]``, found by ``table[C]``
+    below the table's size and by bisection above it (the bins of
+    :meth:`solver.probes.CollisionCountProbe.histogram`). Counts at or beyond ``edges[-1]`` (none
+    with the probe's edges, which end at 2^32) are left out."""
+    nbin = edges.shape[0] - 1
+    hist = np.zeros(nbin, dtype=np.int64)
+    nt = table.shape[0]
+    for i in range(counts.shape[0]):
+        c = (counts[i] - start[i]) & 0xFFFFFFFF
+        if c < nt:
+            b = np.int64(table[c])
+        else:
+            b = np.int64(np.searchsorted(edges, c, side="right")) - 1
+        if b < nbin:
+            hist[b] += 1
+    return hist
+
+
+@njit(**JIT)
+def flow_grid(cnt, mass, jx, jy, ke):
+    """The per-box terms of the ``flow`` probe from its box sums (``(nb, nb)`` each,
+    :func:`solver.neighbours.box_sums`), with the operations of the numpy code in
+    :class:`solver.probes_structure.FlowProbe`:
+
+    * ``kcg = 0.5 * (jx^2 + jy^2) / mass`` where a box is occupied, else 0 (the flow energy of a box);
+    * ``fl = kcg - (ke - kcg) / (cnt - 1)`` where ``cnt >= 2``, else 0 (noise removed);
+    * ``fields`` (7, nb, nb): ``jx, jy, cnt`` (float), ``u_y, w`` for the transforms along x and
+      ``u_x^T, w^T`` for those along y (``u = j / mass`` and ``w = 1`` where occupied, 0 elsewhere;
+      transposed so that one transform along the last axis serves both directions).
+
+    Returns ``(kcg, fl, fields)``."""
+    nb = cnt.shape[0]
+    kcg = np.zeros((nb, nb))
+    fl = np.zeros((nb, nb))
+    f = np.zeros((7, nb, nb))
+    for iy in range(nb):
+        for ix in range(nb):
+            c = cnt[iy, ix]
+            gx = jx[iy, ix]
+            gy = jy[iy, ix]
+            f[0, iy, ix] = gx
+            f[1, iy, ix] = gy
+            f[2, iy, ix] = np.float64(c)
+            if c > 0:
+                m = mass[iy, ix]
+                k = 0.5 * (gx * gx + gy * gy) / m
+                kcg[iy, ix] = k
+                if c >= 2:
+                    fl[iy, ix] = k - (ke[iy, ix] - k) / np.float64(c - 1)
+                f[3, iy, ix] = gy / m
+                f[4, iy, ix] = 1.0
+                f[5, ix, iy] = gx / m
+                f[6, ix, iy] = 1.0
+    return kcg, fl, f
+
+
+@njit(**JIT)
+def flow_spectra(fx, fy, fr, cx, cy, shell, wgt, nbins):
+    """The shell sums of the ``flow`` probe's spectra from the Fourier modes ``fx, fy, fr`` (the
+    momentum and number density transforms, ``(nb, nb // 2 + 1)`` complex): ``(3, nbins)`` sums of
+    ``|j_T|^2``, ``|j_L|^2`` and ``|rho|^2`` times the mode weight over the shells, as
+    ``np.bincount(shell, weights=power.ravel() * wgt)`` adds them (in mode order), with ``j_L = cx
+    fx + cy fy`` and ``j_T = cx fy - cy fx`` computed as numpy multiplies a float array by a complex
+    one (the float as ``cx + 0i``)."""
+    out = np.zeros((3, nbins))
+    nky, nkx = fx.shape
+    for iy in range(nky):
+        for ix in range(nkx):
+            q = iy * nkx + ix
+            a = cx[iy, ix]
+            b = cy[iy, ix]
+            xr = fx[iy, ix].real
+            xi = fx[iy, ix].imag
+            yr = fy[iy, ix].real
+            yi = fy[iy, ix].imag
+            # (a + 0i)(x) = (a xr - 0 xi) + (a xi + 0 xr) i, as numpy's complex product
+            axr = a * xr - 0.0 * xi
+            axi = a * xi + 0.0 * xr
+            ayr = a * yr - 0.0 * yi
+            ayi = a * yi + 0.0 * yr
+            bxr = b * xr - 0.0 * xi
+            bxi = b * xi + 0.0 * xr
+            byr = b * yr - 0.0 * yi
+            byi = b * yi + 0.0 * yr
+            lr = axr + byr
+            li = axi + byi
+            tr = ayr - bxr
+            ti = ayi - bxi
+            s = shell[q]
+            g = wgt[q]
+            out[0, s] += (tr * tr + ti * ti) * g
+            out[1, s] += (lr * lr + li * li) * g
+            rr = fr[iy, ix].real
+            ri = fr[iy, ix].imag
+            out[2, s] += (rr * rr + ri * ri) * g
+    return out
+
+
+@njit(**JIT)
+def power(f, transpose):
+    """``f.real ** 2 + f.imag ** 2`` of a complex array ``f`` (3D) as a C-contiguous float array, of
+    the shape of ``f`` or, with ``transpose``, of ``f.transpose(0, 2, 1)`` (the layout in which the
+    caller's numpy reduction adds the terms as before)."""
+    a, b, c = f.shape
+    out = np.empty((a, c, b) if transpose else (a, b, c))
+    for i in range(a):
+        for j in range(b):
+            for k in range(c):
+                z = f[i, j, k]
+                p = z.real * z.real + z.imag * z.imag
+                if transpose:
+                    out[i, k, j] = p
+                else:
+                    out[i, j, k] = p
+    return out

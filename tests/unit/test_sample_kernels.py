@@ -1,0 +1,144 @@
+"""The kernels of solver/sample_kernels.py give the bits of the numpy code they replace.
+
+Each is checked against that numpy code, written out here, bit for bit (``view(int64)``): the
+kinetic energy in rank order (2D and 3D, rows re-sorted or not), the collision counts across the
+int32 wrap-around, the collision-count histogram, and the flow probe's values from its box fields.
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+import solver.engine as E
+from solver import Scene, Simulation
+from solver.probes import make_probes
+from solver.sample_kernels import count_histogram, counts_since
+
+
+def bits(a):
+    a = np.ascontiguousarray(np.asarray(a, dtype=np.float64))
+    return a.view(np.int64)
+
+
+def _numpy_kinetic_energy(sim):
+    """The former Simulation.kinetic_energy: the rows in rank order, then one numpy expression."""
+    P = sim.P
+    if getattr(sim, "_ranked", False):
+        P = np.empty_like(sim.P)
+        P[sim.rank] = sim.P
+    if sim.dimension == 3:
+        return 0.5 * float(np.sum((P[:, E.VX] ** 2 + P[:, E.VY] ** 2 + P[:, E.VZ] ** 2) / P[:, E.IMASS]))
+    return 0.5 * float(np.sum((P[:, E.VX] ** 2 + P[:, E.VY] ** 2) / P[:, E.IMASS]))
+
+
+@pytest.mark.parametrize("dimension", [2, 3])
+def test_kinetic_energy_is_the_numpy_sum_in_rank_order(dimension):
+    rng = np.random.default_rng(5)
+    scene = Scene(
+        700,
+        packing_fraction=0.2,
+        restitution=0.8,
+        dimension=dimension,
+        seed=2,
+        diameters=rng.uniform(0.8, 1.2, 700),  # different masses: the division by 1/m matters
+    )
+    sim = Simulation(scene)
+    assert not sim._ranked
+    assert sim.kinetic_energy() == _numpy_kinetic_energy(sim)
+    sim.advance_collisions(3000)
+    sim._resort_rows()  # rows in another order than their ranks
+    assert sim._ranked and not np.array_equal(sim.rank, np.arange(700))
+    ke = sim.kinetic_energy()
+    assert bits(ke) == bits(_numpy_kinetic_energy(sim))
+
+
+def test_collision_counts_are_the_counter_differences_modulo_2_to_the_32():
+    rng = np.random.default_rng(1)
+    n = 500
+    info = np.iinfo(np.int32)
+    I = rng.integers(info.min, info.max, (n, E.CC + 2), dtype=np.int64).astype(np.int32)
+    c0 = rng.integers(info.min, info.max, n, dtype=np.int64).astype(np.int32)
+    I[:5, E.CC] = [info.min, info.max, 0, -1, info.min + 3]  # across the wrap-around
+    c0[:5] = [info.max, info.min, -1, 0, info.max - 2]
+    ids = rng.permutation(n)
+    ref = np.empty(n, dtype=np.int64)
+    ref[ids] = (I[:, E.CC] - c0).astype(np.uint32).astype(np.int64)
+    got = counts_since(I, E.CC, c0, ids)
+    assert got.dtype == np.int64 and np.array_equal(got, ref)
+    assert got[ids[0]] == 1 and got[ids[2]] == 1 and got[ids[4]] == 6
+
+
+@pytest.mark.parametrize("options", [{}, {"bins": "unit", "count_max": 40}, {"count_max": 1000}])
+def test_count_histogram_is_the_binning_of_the_wrapped_differences(options):
+    scene = Scene(3000, packing_fraction=0.05)
+    (p,) = make_probes(["collision_counts"], scene, {"collision_counts": options})
+    rng = np.random.default_rng(9)
+    start = rng.integers(0, 2**32, 3000)
+    delta = np.concatenate([rng.integers(0, 80, 1502), rng.integers(0, 2**32, 1490), 2**16 + np.arange(8)])
+    delta[:2] = [0, 2**32 - 1]
+    counts = start + delta  # beyond 2^32: the counters have wrapped
+    e = p.edges
+    ref = np.array([np.sum((delta >= lo) & (delta < hi)) for lo, hi in zip(e[:-1], e[1:])])
+    assert np.array_equal(count_histogram(counts, start, p._table, e), ref)
+    assert np.array_equal(p.histogram(delta), ref)
+
+
+def _numpy_flow_values(p, cnt, mass, jx, jy, ke, E_, K0):
+    """The former FlowProbe.sample from the box fields: numpy on each field apart."""
+    occ = cnt > 0
+    with np.errstate(invalid="ignore", divide="ignore"):
+        kcg = np.where(occ, 0.5 * (jx * jx + jy * jy) / mass, 0.0)
+        noise = np.where(cnt >= 2, (ke - kcg) / (cnt - 1), 0.0)
+        ux = np.where(occ, jx / mass, 0.0)
+        uy = np.where(occ, jy / mass, 0.0)
+    flow = float(np.sum(np.where(cnt >= 2, kcg - noise, 0.0))) / K0
+    fx, fy, fr = np.fft.rfft2(np.stack([jx, jy, cnt.astype(np.float64)]))
+    jl = p._cx * fx + p._cy * fy
+    jt = p._cx * fy - p._cy * fx
+    norm = p._n / (2.0 * p._M * K0)
+    w = occ.astype(np.float64)
+    fa = np.fft.rfft(np.stack([uy, w]), axis=2)
+    fb = np.fft.rfft(np.stack([ux, w]), axis=1)
+    pa = np.sum(fa.real**2 + fa.imag**2, axis=1)
+    pb = np.sum(fb.real**2 + fb.imag**2, axis=2)
+    c_uy, c_w_x, c_ux, c_w_y = np.fft.irfft(np.concatenate([pa, pb]), n=p.boxes_per_side)
+    half = p.boxes_per_side // 2 + 1
+    with np.errstate(invalid="ignore", divide="ignore"):
+        c = (c_uy + c_ux)[:half] / (c_w_x + c_w_y)[:half]
+    vortex = math.nan
+    for r in range(1, half):
+        if c[r] <= 0.0:
+            vortex = (r - 1 + c[r - 1] / (c[r - 1] - c[r])) * p._b / p._d
+            break
+    return {
+        "flow_energy": flow,
+        "thermal_energy": E_ - flow,
+        "flow_energy_uncorrected": float(kcg.sum()) / K0,
+        "transverse_spectrum": norm * p._shell_mean(jt.real**2 + jt.imag**2),
+        "longitudinal_spectrum": norm * p._shell_mean(jl.real**2 + jl.imag**2),
+        "structure_factor": p._shell_mean(fr.real**2 + fr.imag**2) / p._n,
+        "vortex_length": vortex,
+    }
+
+
+@pytest.mark.parametrize("box", [4.0, 3.0, 7.3, 11.0])  # 22, 29, 12, 8 boxes a side (even and odd)
+def test_flow_values_are_the_bits_of_the_numpy_code(box):
+    scene = Scene(3000, packing_fraction=0.25, seed=3)
+    (p,) = make_probes(["flow"], scene, {"flow": {"box": box}})
+    rng = np.random.default_rng(int(10 * box))
+    shape = (p.boxes_per_side,) * 2
+    for _ in range(25):  # fields of any scale, empty and singly occupied boxes, unequal masses
+        cnt = rng.integers(0, 5, shape)
+        occ = cnt > 0
+        mass = cnt * rng.uniform(0.5, 2.0, shape)
+        scale = 10.0 ** rng.uniform(-8, 2)
+        jx, jy = rng.normal(size=(2, *shape)) * scale * occ
+        with np.errstate(invalid="ignore", divide="ignore"):
+            ke = np.where(occ, 0.5 * (jx**2 + jy**2) / mass + rng.uniform(0, 1, shape) * scale**2, 0.0)
+        E_, K0 = rng.uniform(0.01, 1.0), 10.0 ** rng.uniform(-3, 3)
+        got = p.values(cnt, mass, jx, jy, ke, E_, K0)
+        ref = _numpy_flow_values(p, cnt, mass, jx, jy, ke, E_, K0)
+        assert set(got) == set(ref)
+        for key, val in ref.items():
+            assert np.array_equal(bits(got[key]), bits(val)), key
