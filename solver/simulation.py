@@ -698,7 +698,8 @@ class Simulation:
         from solver.sample_kernels import kinetic_terms
 
         vz = E.VZ if self.dimension == 3 else -1
-        terms = kinetic_terms(self.P, self.rank, bool(getattr(self, "_ranked", False)), E.VX, E.VY, vz, E.IMASS)
+        ranked = bool(getattr(self, "_ranked", False))
+        terms = kinetic_terms(self.P, self.rank, ranked, E.VX, E.VY, vz, E.IMASS)
         return 0.5 * float(np.sum(terms))
 
     def energy(self) -> float:
