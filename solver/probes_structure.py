@@ -699,7 +699,12 @@ class OrderProbe(Probe):
         x = _wrapped_positions(positions, self._L)
         # sorted_pairs + bond_order in one sweep (the same sums in the same order: the same bits)
         re, im, nnb = neighbours.bond_order_sweep(x, self._L, self._rc)
-        return re + 1j * im, nnb
+        # psi6 = re + i im, assembled by copies: the bits of ``re + 1j * im`` (the sums start at +0,
+        # so re and im are never -0, where that expression would give +0) at a third of its cost
+        psi = np.empty(re.shape, dtype=np.complex128)
+        psi.real = re
+        psi.imag = im
+        return psi, nnb
 
     shares_sample_data = True
 

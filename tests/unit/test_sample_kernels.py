@@ -142,3 +142,18 @@ def test_flow_values_are_the_bits_of_the_numpy_code(box):
         assert set(got) == set(ref)
         for key, val in ref.items():
             assert np.array_equal(bits(got[key]), bits(val)), key
+
+
+def test_psi6_is_assembled_with_the_bits_of_re_plus_1j_im():
+    from solver import neighbours
+
+    scene = Scene(3000, packing_fraction=0.25, restitution=0.6, tc=1e-5, seed=4)
+    sim = Simulation(scene)
+    sim.advance_collisions(20000)
+    (p,) = make_probes(["order"], scene)
+    x = sim.positions
+    psi, nnb = p.psi6(x)
+    re, im, nnb_ref = neighbours.bond_order_sweep(x, scene.box_length, p._rc)
+    assert np.any(nnb_ref == 0)  # disks without a neighbour: psi6 = 0 there
+    assert np.array_equal(psi.view(np.int64), (re + 1j * im).view(np.int64))
+    assert np.array_equal(nnb, nnb_ref)
