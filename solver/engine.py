@@ -1139,7 +1139,8 @@ def rebuild_nl(P, I, i, nbr, cf, ci, head, nc, w, L, dl, rmin, rmax):
 def build_nl(P, I, nbr, cf, ci, head, nc, w, L, dl, rmin, rmax):
     """All shell centres (the positions, which must lie in [0, L)), their cells and every list from
     scratch. Returns -1, or, if a list would exceed the capacity ``nbr.shape[1]``, the longest list
-    (nothing is built then: grow ``nbr`` and call again)."""
+    (every list is left empty then: grow ``nbr`` and call again). Each list is filled in one scan;
+    the lengths are counted only after an overflow."""
     n = P.shape[0]
     head[:] = -1
     for i in range(n):
@@ -1151,14 +1152,14 @@ def build_nl(P, I, nbr, cf, ci, head, nc, w, L, dl, rmin, rmax):
         I[i, CELL] = c
         ci[i, 3] = head[c]
         head[c] = i
-    longest = 0
     for i in range(n):
         I[i, NN] = 0
-        longest = max(longest, nl_scan(P, I, i, nbr, cf, ci, head, nc, w, L, dl, rmin, rmax, 0))
-    if longest > nbr.shape[1]:
-        return longest
-    for i in range(n):
-        nl_scan(P, I, i, nbr, cf, ci, head, nc, w, L, dl, rmin, rmax, 1)
+        if nl_scan(P, I, i, nbr, cf, ci, head, nc, w, L, dl, rmin, rmax, 1) < 0:
+            longest = 0  # the lists before i fit: the longest is among i's and the later ones
+            for k in range(i, n):
+                longest = max(longest, nl_scan(P, I, k, nbr, cf, ci, head, nc, w, L, dl, rmin, rmax, 0))
+            I[:, NN] = 0
+            return longest
     return -1
 
 
