@@ -72,8 +72,10 @@ def polite_recv(comm, source: int, tag: int):
 
 
 def polite_barrier(comm) -> None:
-    """Barrier that sleeps while it waits (a stopped worker must not spin a core)."""
-    if comm.size == 1:
+    """Barrier that sleeps while it waits (a stopped worker must not spin a core). Nothing to wait
+    for without MPI: a :class:`SerialComm` (also the local workers' ``LocalComm``, whose ranks are
+    helper processes of the one coordinating process)."""
+    if comm.size == 1 or isinstance(comm, SerialComm):
         return
     req = comm.Ibarrier()
     idle = 0

@@ -37,15 +37,6 @@ class LocalComm(SerialComm):
     def __init__(self, size: int):
         self.size = int(size)
 
-    def Ibarrier(self):  # noqa: N802 (MPI spelling)
-        """Nothing to wait for: every worker is a helper process of this one."""
-        return _CompletedRequest()
-
-
-class _CompletedRequest:
-    def Test(self) -> bool:  # noqa: N802 (MPI spelling)
-        return True
-
 
 class LocalCoordinator(CoordinatorBase):
     """The coordinator with rank *i*'s runs in the local helper ``executors[i]`` instead of on MPI
