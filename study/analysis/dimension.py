@@ -14,12 +14,13 @@ import numpy as np
 PARTICLE_WORD = {2: "disk", 3: "sphere"}
 
 
-def _runs_by_dimension(ds, values: np.ndarray) -> str:
-    """The run ids of each dimension, for the error message (at most 5 per dimension shown)."""
+def _runs_by_dimension(ds, values: np.ndarray, dims: list[int]) -> str:
+    """The run ids of each dimension of *dims* (the sorted distinct *values*), for the error message
+    (at most 5 per dimension shown)."""
     coords = getattr(ds, "coords", {})
     ids = np.asarray(ds["run_id"].values).ravel() if "run_id" in coords else None
     parts = []
-    for dim in sorted({int(v) for v in values}):
+    for dim in dims:
         mask = values == dim
         if ids is None:
             parts.append(f"{int(mask.sum())} run(s) of dimension {dim}")
@@ -46,9 +47,9 @@ def campaign_dimension(ds) -> int:
     dims = sorted({int(v) for v in values})
     if len(dims) > 1:
         raise ValueError(
-            f"the ensemble mixes runs of dimension {dims} ({_runs_by_dimension(ds, values)}): an analysis "
-            "needs runs of one dimension; select one (ds.sel(dimension=3)) or analyse the 2D and the 3D "
-            "runs as separate campaigns"
+            f"the ensemble mixes runs of dimension {dims} ({_runs_by_dimension(ds, values, dims)}): an "
+            "analysis needs runs of one dimension; select one (ds.sel(dimension=3)) or analyse the 2D and "
+            "the 3D runs as separate campaigns"
         )
     if not dims or dims[0] not in (2, 3):
         raise ValueError(f"the ensemble's runs have dimension {dims}: expected 2 (disks) or 3 (spheres)")
