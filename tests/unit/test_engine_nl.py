@@ -111,9 +111,14 @@ def test_lists_are_symmetric_complete_and_every_sphere_stays_in_its_shell(poly):
     assert sorted(seen) == list(range(n))
 
 
-def test_a_full_list_grows_and_changes_no_result(monkeypatch):
+@pytest.mark.parametrize("budget", [None, 7000], ids=["advance_to", "collision_counted"])
+def test_a_full_list_grows_and_changes_no_result(monkeypatch, budget):
     """Lists that start with room for one neighbour grow at the build and again inside the event
-    loop (LIST_FULL: the event is replayed): the run is bit for bit the one with ample room."""
+    loop (LIST_FULL: the event is replayed): the run is bit for bit the one with ample room. Run to a
+    time (``advance_to``) and with a collision budget (``advance_collisions``, as ``equilibrate``: the
+    loop also stops after a number of events, then synchronises): the call after LIST_FULL does the
+    events the stopped call had left, so the stops and synchronisations fall where they fall with
+    ample room."""
     scene = Scene(1500, packing_fraction=0.35, restitution=0.8, tc=1e-5, seed=6, dimension=3)
     ample = Simulation(scene, bookkeeping={"counts"}, neighbour_list=True)
     grows = []
@@ -130,31 +135,14 @@ def test_a_full_list_grows_and_changes_no_result(monkeypatch):
     cap0 = tight.nbr.shape[1]
     assert cap0 == int(tight.I[:, E.NN].max()) < ample.nbr.shape[1]
     t = scene.t_of(400.0)
-    ample.advance_to(t)
-    tight.advance_to(t)
+    for sim in (ample, tight):
+        if budget is None:
+            sim.advance_to(t)
+        else:
+            while sim.t < t:
+                sim.advance_collisions(budget)
     assert len(grows) >= 2 and tight.nbr.shape[1] > cap0  # grown inside the loop too
     assert ample.collisions == tight.collisions > 20 * scene.n_particles
-    np.testing.assert_array_equal(ample.positions, tight.positions)
-    np.testing.assert_array_equal(ample.velocities, tight.velocities)
-    np.testing.assert_array_equal(ample.collision_counts, tight.collision_counts)
-    assert ample.crossings == tight.crossings
-
-
-def test_a_full_list_grows_in_a_collision_counted_run_and_changes_no_result(monkeypatch):
-    """The same with a collision budget (equilibrate, advance_collisions: the loop also stops after
-    a number of events, then synchronises): the call after LIST_FULL does the events the stopped
-    call had left, so the stops and synchronisations fall where they fall with ample room."""
-    scene = Scene(1500, packing_fraction=0.35, restitution=0.8, tc=1e-5, seed=6, dimension=3)
-    ample = Simulation(scene, bookkeeping={"counts"}, neighbour_list=True)
-    monkeypatch.setattr(Simulation, "_list_capacity", lambda self: 1)
-    tight = Simulation(scene, bookkeeping={"counts"}, neighbour_list=True)
-    cap0 = tight.nbr.shape[1]
-    t = scene.t_of(400.0)
-    for sim in (ample, tight):
-        while sim.t < t:
-            sim.advance_collisions(7000)
-    assert tight.nbr.shape[1] > cap0  # grown inside the loop
-    assert ample.collisions == tight.collisions
     np.testing.assert_array_equal(ample.positions, tight.positions)
     np.testing.assert_array_equal(ample.velocities, tight.velocities)
     np.testing.assert_array_equal(ample.collision_counts, tight.collision_counts)
