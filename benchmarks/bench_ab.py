@@ -75,27 +75,34 @@ def _workload(tree: Path, a) -> dict:
     return {f"r={w['restitution']:g} tau={w['tau']:g}": float(w["collisions_per_cpu_s"]) for w in rows}
 
 
-def _rate(tree: Path, a) -> float:
-    cmd = [
-        sys.executable,
-        "-m",
-        "solver.bench",
-        "--n",
-        str(a.n),
-        "--packing-fraction",
-        str(a.packing_fraction),
-        "--collisions",
-        str(a.collisions),
-        "--repeat",
-        str(a.repeat),
-        "--json",
-    ]
-    if a.dimension != 2:
-        cmd += ["--dimension", str(a.dimension)]
+def solver_bench(tree: Path, **options) -> dict:
+    """The record of ``python -m solver.bench --json`` run in *tree* (so that its ``solver`` is the
+    one imported), with *options* as its options (``packing_fraction=0.25``: ``--packing-fraction
+    0.25``; None: left out). RuntimeError with the end of its stderr if it fails. Shared with
+    benchmarks/bench_anchor.py."""
+    cmd = [sys.executable, "-m", "solver.bench", "--json"]
+    for key, value in options.items():
+        if value is not None:
+            cmd += [f"--{key.replace('_', '-')}", str(value)]
     r = subprocess.run(cmd, cwd=tree, capture_output=True, text=True)
     if r.returncode != 0:
-        raise SystemExit(f"bench_ab: solver.bench failed in {tree}:\n{r.stderr}")
-    return float(json.loads(r.stdout)["collisions_per_cpu_s"])
+        raise RuntimeError(f"solver.bench failed in {tree}:\n{r.stderr[-2000:]}")
+    return json.loads(r.stdout.strip().splitlines()[-1])
+
+
+def _rate(tree: Path, a) -> float:
+    try:
+        rec = solver_bench(
+            tree,
+            n=a.n,
+            packing_fraction=a.packing_fraction,
+            collisions=a.collisions,
+            repeat=a.repeat,
+            dimension=None if a.dimension == 2 else a.dimension,  # older trees have no --dimension
+        )
+    except RuntimeError as e:
+        raise SystemExit(f"bench_ab: {e}") from None
+    return float(rec["collisions_per_cpu_s"])
 
 
 def _main_workload(a) -> int:

@@ -29,9 +29,10 @@ import os
 import re
 import statistics
 import subprocess
-import sys
 import tempfile
 from pathlib import Path
+
+from bench_ab import solver_bench  # the sibling script (this directory is on sys.path when run)
 
 REPO = Path(__file__).resolve().parents[1]
 _LINE = re.compile(r"Simtime: ([0-9.eE+-]+), Collisions: (\d+)")
@@ -70,12 +71,7 @@ def run_edmd(binary: Path, n: int, nu: float, sim_time: float, seed: int = 1) ->
 
 def run_coolgas(n: int, nu: float, collisions: int, tree: Path) -> dict:
     """``python -m solver.bench --json`` in *tree* (its ``solver`` package is the one imported)."""
-    cmd = [sys.executable, "-m", "solver.bench", "--n", str(n), "--packing-fraction", str(nu)]
-    cmd += ["--collisions", str(collisions), "--json"]
-    res = subprocess.run(cmd, cwd=tree, capture_output=True, text=True)
-    if res.returncode != 0:
-        raise RuntimeError(f"solver.bench failed:\n{res.stderr[-2000:]}")
-    rec = json.loads(res.stdout.strip().splitlines()[-1])
+    rec = solver_bench(tree, n=n, packing_fraction=nu, collisions=collisions)
     return {"collisions": rec["collisions"], "cpu_s": rec["cpu_s"], "rate": rec["collisions_per_cpu_s"] / 1e6}
 
 
