@@ -406,11 +406,17 @@ def _cluster_roots(x, L, diam, poly, f):
 
 @njit(**JIT)
 def _root_sizes(parent):
-    """The size of every tree of a union-find forest ((n_trees,) int64, in the order of the roots)."""
+    """The size of every tree of a union-find forest ((n_trees,) int64, in the order of the roots).
+
+    Needs ``parent[i] <= i`` (the forests of :func:`_find` with the smaller root kept, as every
+    union here does): then one pass in index order finds each root from the root of ``parent[i]``,
+    found before it, without a search (and leaves every ``parent[i]`` pointing at its root)."""
     n = parent.shape[0]
     size = np.zeros(n, dtype=np.int64)
-    for i in range(n):
-        size[_find(parent, i)] += 1
+    for i in range(n):  # parent[i] <= i: the root of parent[i] < i is known already
+        r = parent[parent[i]]
+        parent[i] = r
+        size[r] += 1
     m = 0
     for i in range(n):
         if size[i] > 0:
@@ -969,11 +975,68 @@ def bond_order_sweep(x, L, rcut):
     ``(sx, sy)`` in ``{-L, 0, L}``: for a pair within ``rcut`` it is the image of :func:`_min_image`
     (the same operation, ``d + L``, ``d - L`` or ``d``; any other image is farther than
     ``L - 2 w >= w >= rcut``). Boxes of fewer than 3 cells a side: :func:`_bond_order_stencil_sweep`.
-    Returns ``(re, im, nnb)`` as :func:`bond_order`."""
+    Returns ``(re, im, nnb)`` as :func:`bond_order`. (The sweep is :func:`_psi6_sweep`, which can
+    also join the clusters: :func:`psi6_and_cluster_sizes`.)"""
+    re, im, nnb, _ = _psi6_sweep(x, L, rcut, np.empty(1), False, 0.0)
+    return re, im, nnb
+
+
+def psi6_sweep_takes_clusters(n, L, rcut, d_max, S) -> bool:
+    """Whether :func:`psi6_and_cluster_sizes` can give the clusters of cutoff ``S`` besides psi6 for
+    ``n`` disks of largest diameter ``d_max`` in a box of side ``L`` and the psi6 cutoff ``rcut``
+    (m): the cluster cutoff ``(1 + S) d_max`` within ``rcut`` (every bond is then a pair the psi6
+    sweep meets), and the row ranges of :func:`bond_order_sweep` (3 cells a side at least)."""
+    side = max(float(rcut), math.sqrt(CELL_OCCUPANCY * L * L / max(n, 1)))
+    return n > 0 and (1.0 + float(S)) * float(d_max) <= float(rcut) and int(L / side) >= 3
+
+
+def psi6_and_cluster_sizes(x, L, rcut, diam, S):
+    """:func:`bond_order_sweep` ``(x, L, rcut)`` and :func:`cluster_sizes` ``(x, L, diam, [S])[0]`` from
+    one sweep (:func:`_psi6_sweep`): ``(re, im, nnb, sizes)``, or None where that sweep cannot give
+    both (:func:`psi6_sweep_takes_clusters`; the caller then calls the two functions). psi6 has the
+    bits of :func:`bond_order_sweep` (the same sums in the same order), the clusters are those of
+    :func:`cluster_sizes` (the same bonds; the sizes in another order, which :func:`cluster_sizes`
+    does not promise either)."""
+    x = np.ascontiguousarray(x, dtype=np.float64)
+    diam = np.ascontiguousarray(diam, dtype=np.float64)
+    if not psi6_sweep_takes_clusters(x.shape[0], L, rcut, float(diam.max()), S):
+        return None
+    poly = bool(np.ptp(diam) > 0.0)
+    return _psi6_sweep(x, float(L), float(rcut), diam if poly else diam[:1], poly, 1.0 + float(S))
+
+
+@njit(inline="always", **JIT)
+def _join(parent, i, j):
+    """Union of the trees of i and j; the smaller root stays (so ``parent[i] <= i`` always)."""
+    ri = _find(parent, np.int64(i))
+    rj = _find(parent, np.int64(j))
+    if ri != rj:
+        if ri < rj:
+            parent[rj] = ri
+        else:
+            parent[ri] = rj
+
+
+@njit(**JIT)
+def _psi6_sweep(x, L, rcut, diam, poly, f):
+    """The sweep of :func:`bond_order_sweep`; with ``f > 0`` it also joins the clusters of cutoff
+    factor ``f = 1 + S`` (union-find), for :func:`psi6_and_cluster_sizes`.
+
+    Returns ``(re, im, nnb, sizes)``: psi6 as :func:`bond_order_sweep` (the same operations in the
+    same order, whatever ``f``), and the cluster sizes ((n_clusters,) int64, in the order of each
+    cluster's first disk in cell order; empty without ``f > 0`` or in a box of fewer than 3 cells a
+    side). The bond test is :func:`_cluster_roots`' (``r^2 < cut^2``, ``cut = f (d_a + d_b)/2`` when
+    ``poly``, else ``f d``, ``diam`` (N,) in particle order or ``diam[:1]``) on the squared distance
+    psi6 computes (the same difference plus the same range image, which for a pair within ``rcut``
+    is the minimum image); needs ``f max(d) <= rcut``, so that every bond is among the pairs the
+    sweep meets (``r^2 <= rcut^2``), and every pair is met once: the bonds, hence the clusters, are
+    those of :func:`_cluster_roots` (coincident disks, ``r^2 = 0``, are bonded there and here,
+    though psi6 skips them)."""
     n = x.shape[0]
     side = max(rcut, math.sqrt(CELL_OCCUPANCY * L * L / max(n, 1)))
     if int(L / side) < 3:
-        return _bond_order_stencil_sweep(x, L, rcut)
+        re, im, nnb = _bond_order_stencil_sweep(x, L, rcut)
+        return re, im, nnb, np.empty(0, dtype=np.int64)
     nc, start, order = cell_list(x, L, side)
     xs = np.empty(n)
     ys = np.empty(n)
@@ -981,6 +1044,16 @@ def bond_order_sweep(x, L, rcut):
         xs[a] = x[order[a], 0]
         ys[a] = x[order[a], 1]
     r2 = rcut * rcut
+    fuse = f > 0.0
+    parent = np.arange(n if fuse else 0)
+    ds = np.empty(n if fuse and poly else 1)
+    if fuse and poly:
+        for a in range(n):
+            ds[a] = diam[order[a]]
+    else:
+        ds[0] = diam[0]
+    cut0 = f * ds[0]
+    cut02 = cut0 * cut0
     sre = np.zeros(n)
     sim = np.zeros(n)
     snb = np.zeros(n, dtype=np.int64)
@@ -1048,14 +1121,23 @@ def bond_order_sweep(x, L, rcut):
                     dx = (xs[a2] - xa) + 0.0
                     dy = (ys[a2] - ya) + 0.0
                     q2 = dx * dx + dy * dy
-                    if q2 <= r2 and q2 != 0.0:
-                        c6, s6 = _z6(dx, dy, q2)
-                        sre[a] += c6
-                        sim[a] += s6
-                        sre[a2] += c6
-                        sim[a2] += s6
-                        snb[a] += 1
-                        snb[a2] += 1
+                    if q2 <= r2:
+                        if q2 != 0.0:
+                            c6, s6 = _z6(dx, dy, q2)
+                            sre[a] += c6
+                            sim[a] += s6
+                            sre[a2] += c6
+                            sim[a2] += s6
+                            snb[a] += 1
+                            snb[a2] += 1
+                        if fuse:
+                            if poly:
+                                cc = f * (0.5 * (ds[a] + ds[a2]))
+                                bond = q2 < cc * cc
+                            else:
+                                bond = q2 < cut02
+                            if bond:
+                                _join(parent, a, a2)
                     for q in range(-1, nr):
                         if q < 0:
                             b0 = a + 2
@@ -1073,25 +1155,43 @@ def bond_order_sweep(x, L, rcut):
                             dx = (xb - xa) + ex
                             dy = (yb - ya) + ey
                             q2 = dx * dx + dy * dy
-                            if q2 <= r2 and q2 != 0.0:
-                                c6, s6 = _z6(dx, dy, q2)
-                                sre[a] += c6
-                                sim[a] += s6
-                                sre[b] += c6
-                                sim[b] += s6
-                                snb[a] += 1
-                                snb[b] += 1
+                            if q2 <= r2:
+                                if q2 != 0.0:
+                                    c6, s6 = _z6(dx, dy, q2)
+                                    sre[a] += c6
+                                    sim[a] += s6
+                                    sre[b] += c6
+                                    sim[b] += s6
+                                    snb[a] += 1
+                                    snb[b] += 1
+                                if fuse:
+                                    if poly:
+                                        cc = f * (0.5 * (ds[a] + ds[b]))
+                                        bond = q2 < cc * cc
+                                    else:
+                                        bond = q2 < cut02
+                                    if bond:
+                                        _join(parent, a, b)
                             dx = (xb - xa2) + ex
                             dy = (yb - ya2) + ey
                             q2 = dx * dx + dy * dy
-                            if q2 <= r2 and q2 != 0.0:
-                                c6, s6 = _z6(dx, dy, q2)
-                                sre[a2] += c6
-                                sim[a2] += s6
-                                sre[b] += c6
-                                sim[b] += s6
-                                snb[a2] += 1
-                                snb[b] += 1
+                            if q2 <= r2:
+                                if q2 != 0.0:
+                                    c6, s6 = _z6(dx, dy, q2)
+                                    sre[a2] += c6
+                                    sim[a2] += s6
+                                    sre[b] += c6
+                                    sim[b] += s6
+                                    snb[a2] += 1
+                                    snb[b] += 1
+                                if fuse:
+                                    if poly:
+                                        cc = f * (0.5 * (ds[a2] + ds[b]))
+                                        bond = q2 < cc * cc
+                                    else:
+                                        bond = q2 < cut02
+                                    if bond:
+                                        _join(parent, a2, b)
                     a += 2
                     continue
                 for q in range(-1, nr):
@@ -1109,14 +1209,23 @@ def bond_order_sweep(x, L, rcut):
                         dx = (xs[b] - xa) + ex
                         dy = (ys[b] - ya) + ey
                         q2 = dx * dx + dy * dy
-                        if q2 <= r2 and q2 != 0.0:
-                            c6, s6 = _z6(dx, dy, q2)
-                            sre[a] += c6
-                            sim[a] += s6
-                            sre[b] += c6
-                            sim[b] += s6
-                            snb[a] += 1
-                            snb[b] += 1
+                        if q2 <= r2:
+                            if q2 != 0.0:
+                                c6, s6 = _z6(dx, dy, q2)
+                                sre[a] += c6
+                                sim[a] += s6
+                                sre[b] += c6
+                                sim[b] += s6
+                                snb[a] += 1
+                                snb[b] += 1
+                            if fuse:
+                                if poly:
+                                    cc = f * (0.5 * (ds[a] + ds[b]))
+                                    bond = q2 < cc * cc
+                                else:
+                                    bond = q2 < cut02
+                                if bond:
+                                    _join(parent, a, b)
                 a += 1
     re = np.zeros(n)
     im = np.zeros(n)
@@ -1127,7 +1236,9 @@ def bond_order_sweep(x, L, rcut):
         if snb[a] > 0:
             re[p] = sre[a] / snb[a]
             im[p] = sim[a] / snb[a]
-    return re, im, nnb
+    if fuse:
+        return re, im, nnb, _root_sizes(parent)
+    return re, im, nnb, np.empty(0, dtype=np.int64)
 
 
 @njit(**JIT)

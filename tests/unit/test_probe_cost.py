@@ -390,3 +390,84 @@ def test_snapshot_wrapping_skips_np_mod_only_where_it_is_the_identity():
     ref = np.mod(edge, L)
     ref[ref >= L] = 0.0
     assert np.array_equal(bits(_wrapped_positions(edge, L)), bits(ref))
+
+
+def _psi6_cluster_cases(scene, sim):
+    """States for the psi6 sweep with the clusters: a cooled state, dense blobs, a triangular lattice
+    whose spacing sits on the cutoff (1.1 d) and within the psi6 cutoff, disks on cell edges and
+    coincident disks, and a box of three cells a side."""
+    d, L = scene.mean_diameter, scene.box_length
+    rng = np.random.default_rng(12)
+    blobs = rng.uniform(0, L, (6, 2))[rng.integers(0, 6, 2000)] + rng.normal(scale=2 * d, size=(2000, 2))
+    blobs = np.concatenate([blobs, rng.uniform(0, L, (1000, 2))])
+    k = 40
+    i, j = np.meshgrid(np.arange(k), np.arange(k))
+    tri = np.column_stack([(i + 0.5 * (j % 2)).ravel(), (j * math.sqrt(3) / 2).ravel()]) * 1.1 * d
+    side = max(1.2 * d, math.sqrt(L * L / 3000))
+    w = L / int(L / side)
+    edge = rng.uniform(0, L, (3000, 2))
+    edge[:600, 0] = w * rng.integers(0, int(L / side), 600)  # on the cell edges of the sweep
+    edge[600:900, 1] = w * rng.integers(0, int(L / side), 300)
+    edge[900:920] = edge[920:940]  # coincident disks: bonded, not psi6 neighbours
+    small = rng.uniform(0, 3.7 * d, (30, 2))  # 3 cells a side
+    return [
+        (sim.positions, L),
+        (nb.wrapped(blobs, L), L),
+        (tri, 1.1 * d * k),
+        (edge, L),
+        (small, 3.7 * d),
+    ]
+
+
+@pytest.mark.parametrize("poly", [False, True])
+def test_psi6_sweep_with_clusters_gives_the_bits_of_psi6_and_the_clusters(cooled, poly):
+    """One sweep for psi6 and the clusters of one cutoff: psi6 bit for bit that of bond_order_sweep
+    (and of the pair list), the cluster sizes those of cluster_sizes and of scipy (as multisets)."""
+    scene, sim = cooled
+    d = scene.mean_diameter
+    rng = np.random.default_rng(13)
+    for x, box in _psi6_cluster_cases(scene, sim):
+        diam = np.full(x.shape[0], d)
+        if poly:
+            diam = diam * rng.uniform(0.8, 1.0, diam.size)
+        rc = 1.2 * d
+        ref = nb.bond_order_sweep(x, box, rc)
+        for got, want in zip(ref, _psi6_reference(x, box, rc)):
+            assert np.array_equal(bits(got), bits(want))
+        for S in (0.0, 0.1, 0.2):
+            out = nb.psi6_and_cluster_sizes(x, box, rc, diam, S)
+            assert out is not None
+            for got, want in zip(out[:3], ref):
+                assert np.array_equal(bits(got), bits(want))
+            sizes = out[3]
+            want = nb.cluster_sizes(x, box, diam, [S])[0]
+            assert sizes.sum() == x.shape[0] and np.array_equal(np.sort(sizes), np.sort(want))
+            assert np.array_equal(np.sort(sizes), np.sort(nb.ckdtree_cluster_sizes(x, box, diam, S)))
+
+
+def test_psi6_sweep_with_clusters_declines_a_cutoff_beyond_the_psi6_cutoff_or_a_small_box():
+    x = np.random.default_rng(14).uniform(0, 20.0, (400, 2))
+    d = np.ones(400)
+    assert nb.psi6_and_cluster_sizes(x, 20.0, 1.2, d, 0.25) is None  # 1.25 > 1.2
+    assert nb.psi6_and_cluster_sizes(x, 20.0, 1.2, d, 0.2) is not None  # 1.2 = the psi6 cutoff
+    assert nb.psi6_and_cluster_sizes(x, 3.5, 1.2, d, 0.1) is None  # 2 cells a side
+    assert nb.psi6_and_cluster_sizes(x[:0], 20.0, 1.2, d[:1], 0.1) is None
+    assert not nb.psi6_sweep_takes_clusters(400, 3.5, 1.2, 1.0, 0.1)
+    assert nb.psi6_sweep_takes_clusters(400, 20.0, 1.2, 1.0, 0.1)
+
+
+def test_root_sizes_in_one_pass_are_the_sizes_of_the_trees():
+    """The union-find forests of the sweeps keep the smaller root (parent[i] <= i): one pass gives
+    the tree sizes, in the order of the roots, as a find per element would."""
+    rng = np.random.default_rng(15)
+    for n in (1, 2, 50, 3000):
+        parent = np.arange(n)
+        for _ in range(int(rng.integers(0, 2 * n))):
+            i, j = rng.integers(0, n, 2)
+            ri, rj = nb._find(parent, i), nb._find(parent, j)
+            if ri != rj:
+                parent[max(ri, rj)] = min(ri, rj)
+        assert np.all(parent <= np.arange(n))
+        roots = np.array([nb._find(parent.copy(), i) for i in range(n)])
+        want = np.bincount(roots, minlength=n)
+        assert np.array_equal(nb._root_sizes(parent.copy()), want[want > 0])
