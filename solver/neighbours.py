@@ -526,10 +526,12 @@ RDF_TABLE_PER_BIN = 8
 
 @njit(**JIT)
 def _r2_slot_table(ext, hi2):
-    """``(tab, inv_h)``: ``tab[t]`` is the slot (``ext[s] < r^2 <= ext[s + 1]``) of ``r^2 = t / inv_h``,
-    for ``t`` up to ``hi2 * inv_h`` (``ext`` the squared edges between -inf and +inf, ``hi2`` the last
-    edge squared). A distance ``r^2`` in ``[t h, (t + 1) h)`` has the slot ``tab[t]`` or, past the one
-    edge the cell may hold, the next; the caller checks against ``ext`` either way."""
+    """``(tab, inv_h, exact)``: ``tab[t]`` is the slot (``ext[s] < r^2 <= ext[s + 1]``) of the smallest
+    ``r^2 >= 0`` with ``uint64(r^2 * inv_h) == t`` (computed in floating point, as the sweep computes
+    it), for ``t`` up to ``hi2 * inv_h`` (``ext`` the squared edges between -inf and +inf, ``hi2`` the
+    last edge squared). ``exact``: every table cell holds at most one edge, so that the slot of any
+    ``r^2`` of cell t is ``tab[t]`` or, past that edge, the next (one comparison); else the caller
+    corrects by comparisons with ``ext`` until exact."""
     nb = ext.shape[0] - 3
     gap = np.inf
     for b in range(2, nb + 2):
@@ -537,13 +539,23 @@ def _r2_slot_table(ext, hi2):
     inv_h = min(1.0 / gap, (RDF_TABLE_PER_BIN * nb + 64) / hi2)
     ntab = int(hi2 * inv_h) + 3
     tab = np.empty(ntab, dtype=np.uint64)
+    exact = True
     s = 0
+    prev = 0
     for t in range(ntab):
-        r2 = t / inv_h
-        while s < nb + 1 and ext[s + 1] < r2:
+        # lo: the smallest double with lo * inv_h >= t (the first r^2 of cell t)
+        lo = t / inv_h
+        while lo > 0.0 and np.nextafter(lo, -np.inf) * inv_h >= t:
+            lo = np.nextafter(lo, -np.inf)
+        while lo * inv_h < t:
+            lo = np.nextafter(lo, np.inf)
+        while s < nb + 1 and ext[s + 1] < lo:
             s += 1
         tab[t] = s
-    return tab, inv_h
+        if t > 0 and s > prev + 1:  # cell t - 1 may hold two edges: not exact with one comparison
+            exact = False
+        prev = s
+    return tab, inv_h, exact
 
 
 @njit(**JIT)
@@ -562,7 +574,8 @@ def _rdf_sweep(x, L, edges, k, diam, poly, f):
     The particles of a cell go two at a time through the same ranges (one load of a partner for two
     distances); the bonds are compacted only in the rows of cells that can hold one; the inner loops
     index with unsigned integers (:data:`U0`); a distance's bin comes from a table over r^2
-    (:func:`_r2_slot_table`, no square root), checked against the squared edges. The union-find
+    (:func:`_r2_slot_table`, no square root), checked against the squared edges (one comparison
+    where the table holds one edge per cell at most, the rdf's even grid). The union-find
     keeps the smaller root, so the roots, hence the sizes and their order, do not depend on the
     order of the joins."""
     n = x.shape[0]
@@ -600,7 +613,7 @@ def _rdf_sweep(x, L, edges, k, diam, poly, f):
     ext[1 : nb + 2] = e2
     ext[nb + 2] = np.inf
     slots = np.zeros(nb + 2, dtype=np.int64)
-    tab, inv_h = _r2_slot_table(ext, hi2)
+    tab, inv_h, exact = _r2_slot_table(ext, hi2)
     # ranges [rlo, rhi) of the cell-sorted arrays met by every particle of a cell (the own row's
     # first range starts after the particle itself and is handled apart)
     rlo = np.empty(2 * k + 2, dtype=np.int64)
@@ -774,10 +787,11 @@ def _rdf_sweep(x, L, edges, k, diam, poly, f):
                     r2 = buf[j]  # 0 <= r2 <= hi2 (NaN fails the compaction's test)
                     s = tab[np.uint64(r2 * inv_h)]
                     s += U1 if ext[s + U1] < r2 else U0  # at most one edge in a table cell: done
-                    while ext[s] >= r2:  # exact: r^2 against the squared edges only
-                        s -= U1
-                    while ext[s + U1] < r2:
-                        s += U1
+                    if not exact:
+                        while ext[s] >= r2:  # exact: r^2 against the squared edges only
+                            s -= U1
+                        while ext[s + U1] < r2:
+                            s += U1
                     slots[s] += 1
                 if fuse:  # the bonds of a, then of a2 (the union-find roots do not depend on it)
                     for t in range(2 if two else 1):

@@ -99,11 +99,14 @@ def test_pair_counts_of_the_row_ranges_on_a_cooled_state_and_a_lattice(cooled):
         np.array([0.0, 0.3, 0.31, 0.5, 1.0, 1.0 + 1e-12, 2.0, 2.0 + 1e-9, 3.0]),  # r = 0, near-equal edges
         np.geomspace(0.05, 3.0, 60),  # uneven widths: a table cell of the smallest spacing
         np.linspace(0.0, 3.0, 301),  # from r = 0: the table capped at RDF_TABLE_PER_BIN cells per bin
+        0.5 + 0.02 * np.arange(126),  # the probe's grid: one edge per table cell, one comparison
+        np.linspace(0.4, 3.0, 14),
     ],
 )
 def test_rdf_bins_from_the_r2_table_are_scipys(edges):
     """The sweep's bins come from a table over r^2, corrected against the squared edges: the counts
-    of scipy's cKDTree for any edges (uneven, from 0, pairs exactly on an edge of a lattice)."""
+    of scipy's cKDTree for any edges (uneven, from 0, pairs exactly on an edge of a lattice). Where
+    every table cell holds one edge at most (``exact``), one comparison gives the slot of any r^2."""
     rng = np.random.default_rng(5)
     L = 30.0
     x = rng.uniform(0, L, (3000, 2))
@@ -113,11 +116,28 @@ def test_rdf_bins_from_the_r2_table_are_scipys(edges):
     ge = ge[ge <= 3.0]
     assert np.array_equal(nb.pair_counts(g, 15.0, ge), nb.ckdtree_pair_counts(g, 15.0, ge))
     ext = np.concatenate([[-np.inf], edges**2, [np.inf]])
-    tab, inv_h = nb._r2_slot_table(ext, float(edges[-1] ** 2))
+    hi2 = float(edges[-1] ** 2)
+    tab, inv_h, exact = nb._r2_slot_table(ext, hi2)
     assert tab.size <= nb.RDF_TABLE_PER_BIN * (edges.size - 1) + 67
-    r2 = np.arange(tab.size) / inv_h
-    s = tab.astype(np.int64)
-    assert np.all(ext[s] < r2) and np.all(r2 <= ext[s + 1])
+    assert exact == (edges[0] > 0.3)  # the uneven and the from-0 grids put two edges in some cells
+    # every r^2 up to hi2: random, the squared edges and their neighbouring doubles, the cell bounds
+    e2 = edges**2
+    r2 = np.concatenate(
+        [
+            rng.uniform(0.0, hi2, 20000),
+            e2,
+            np.nextafter(e2, 0.0),
+            np.nextafter(e2, np.inf),
+            np.arange(tab.size) / inv_h,
+            np.nextafter(np.arange(tab.size) / inv_h, 0.0),
+        ]
+    )
+    r2 = r2[(r2 >= 0.0) & (r2 <= hi2)]
+    want = np.searchsorted(ext, r2, side="left") - 1  # ext[s] < r2 <= ext[s + 1]
+    s = tab[(r2 * inv_h).astype(np.uint64)].astype(np.int64)
+    assert np.all(s <= want)
+    if exact:
+        assert np.array_equal(s + (ext[s + 1] < r2), want)
 
 
 @pytest.mark.parametrize("poly", [False, True])
