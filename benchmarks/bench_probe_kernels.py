@@ -130,6 +130,20 @@ def kernel_rows(n, scene, sim, x, L, d, edges, same_c, same_g, reps):
         (g0, c0), (g1, c1) = both(), fused()
         same_f = np.array_equal(g0, g1) and np.array_equal(np.sort(c0), np.sort(c1))
         rows.append(("rdf + clusters, one sweep (before: two)", both, fused, same_f))
+    if hasattr(nb, "psi6_and_cluster_sizes"):  # the psi6 sweep also joins the clusters
+        dd = np.asarray(d, dtype=np.float64)
+        rc = 1.2 * scene.mean_diameter  # the order probe's default cutoff
+
+        def psi6_both():
+            return nb.bond_order_sweep(x, L, rc), nb.cluster_sizes(x, L, dd, [0.1])[0]
+
+        def psi6_fused():
+            return nb.psi6_and_cluster_sizes(x, L, rc, dd, 0.1)
+
+        (p0, c0), p1 = psi6_both(), psi6_fused()
+        same_p = all(np.array_equal(a.view(np.int64), b.view(np.int64)) for a, b in zip(p0[:2], p1[:2]))
+        same_p = same_p and np.array_equal(p0[2], p1[2]) and np.array_equal(np.sort(c0), np.sort(p1[3]))
+        rows.append(("psi6 + clusters, one sweep (before: two)", psi6_both, psi6_fused, same_p))
     for name, before, after, same in rows:
         tb, ta = timed(before, reps), timed(after, reps)
         print(

@@ -543,13 +543,9 @@ def _r2_slot_table(ext, hi2):
     s = 0
     prev = 0
     for t in range(ntab):
-        # lo: the smallest double with lo * inv_h >= t (the first r^2 of cell t)
-        lo = t / inv_h
-        while lo > 0.0 and np.nextafter(lo, -np.inf) * inv_h >= t:
-            lo = np.nextafter(lo, -np.inf)
-        while lo * inv_h < t:
-            lo = np.nextafter(lo, np.inf)
-        while s < nb + 1 and ext[s + 1] < lo:
+        # the slot of the first r^2 of cell t (the smallest double with r^2 * inv_h >= t) counts the
+        # edges below it, the edges e with e * inv_h < t (the product is monotone in e)
+        while s < nb + 1 and ext[s + 1] * inv_h < t:
             s += 1
         tab[t] = s
         if t > 0 and s > prev + 1:  # cell t - 1 may hold two edges: not exact with one comparison
