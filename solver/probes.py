@@ -981,22 +981,59 @@ class _RdfClusterSweep:
             ),
         )
 
+    def sizes(self, data):
+        return self.result(data)[1]
+
+
+class _Psi6ClusterSweep:
+    """One sweep per sample for the 2D ``order`` and ``clusters`` probes of one :func:`make_probes`
+    list (:func:`solver.neighbours.psi6_and_cluster_sizes`): psi6's pair sweep also joins the
+    clusters, whose bonds (within ``(1 + S) d <= `` the psi6 cutoff) are among the pairs it meets.
+    psi6 has the bits of :func:`solver.neighbours.bond_order_sweep` and the clusters are those of
+    :func:`solver.neighbours.cluster_sizes`, so both probes write the bits they write alone; the rdf
+    probe then counts its pairs alone (without the bonds, its sweep is cheaper)."""
+
+    def __init__(self, L, rc, diam, S):
+        self.L, self.rc, self.diam, self.S = L, rc, diam, S
+
+    def result(self, data):
+        """(re, im, nnb, cluster sizes) of this sample (computed once, kept in ``data``)."""
+        from solver.neighbours import psi6_and_cluster_sizes
+
+        x = data.wrapped_positions(self.L)
+        return data.shared(self, lambda: psi6_and_cluster_sizes(x, self.L, self.rc, self.diam, self.S))
+
+    def sizes(self, data):
+        return self.result(data)[3]
+
 
 def _share_rdf_sweep(probes) -> None:
-    """Give a 2D ``rdf`` probe and a ``clusters`` probe of one cutoff one :class:`_RdfClusterSweep`
-    where it can serve both (:func:`solver.neighbours.rdf_sweep_takes_clusters`)."""
-    rdf = [p for p in probes if type(p) is PairCorrelationProbe]
+    """Give a 2D ``clusters`` probe of one cutoff the sweep of another probe, where one serves both:
+    the ``order`` probe's (:class:`_Psi6ClusterSweep`, when its cutoff holds the bonds:
+    :func:`solver.neighbours.psi6_sweep_takes_clusters`), else the ``rdf`` probe's
+    (:class:`_RdfClusterSweep`, :func:`solver.neighbours.rdf_sweep_takes_clusters`)."""
     clu = [p for p in probes if type(p) is ClusterProbe and len(p._S) == 1]
-    if not (rdf and clu and hasattr(rdf[0], "_sample_cache")):
+    if not (clu and hasattr(clu[0], "_sample_cache")):
         return
-    from solver.neighbours import rdf_sweep_takes_clusters  # (the kernels load only when asked for)
+    c = clu[0]
+    n, d_max = c.scene.n_particles, float(np.max(c._d))
+    order = [p for p in probes if type(p) is OrderProbe]
+    if order:
+        from solver.neighbours import psi6_sweep_takes_clusters  # (the kernels load only when asked for)
 
-    r, c = rdf[0], clu[0]
-    edges = r._edges * r._d
-    n, L, d_max = r.scene.n_particles, r._L, float(np.max(c._d))
-    if not rdf_sweep_takes_clusters(n, L, float(edges[-1]), d_max, c.cutoff):
+        o = order[0]
+        if psi6_sweep_takes_clusters(n, o._L, o._rc, d_max, c.cutoff):
+            o._psi6_clusters = c._shared_sweep = _Psi6ClusterSweep(o._L, o._rc, c._d, c.cutoff)
+            return
+    rdf = [p for p in probes if type(p) is PairCorrelationProbe]
+    if not rdf:
         return
-    r._rdf_clusters = c._rdf_clusters = _RdfClusterSweep(L, edges, c._d, c.cutoff)
+    from solver.neighbours import rdf_sweep_takes_clusters
+
+    r = rdf[0]
+    edges = r._edges * r._d
+    if rdf_sweep_takes_clusters(n, r._L, float(edges[-1]), d_max, c.cutoff):
+        r._rdf_clusters = c._shared_sweep = _RdfClusterSweep(r._L, edges, c._d, c.cutoff)
 
 
 #: The scene of :func:`warm_up`: large enough (L = 17.7 d) for every probe's main kernel path (the rdf's

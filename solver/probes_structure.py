@@ -48,6 +48,15 @@ def _wrapped_positions(positions: np.ndarray, L: float) -> np.ndarray:
     return wrapped(positions, L)
 
 
+def _complex(re: np.ndarray, im: np.ndarray) -> np.ndarray:
+    """``re + 1j * im`` assembled by copies (a third of its cost), with its bits: psi6's sums start at
+    +0, so re and im are never -0, the one value where the two would differ."""
+    z = np.empty(re.shape, dtype=np.complex128)
+    z.real = re
+    z.imag = im
+    return z
+
+
 def _number(probe: str, key: str, value, allowed: str, ok) -> float:
     try:
         v = float(value)
@@ -274,9 +283,9 @@ class ClusterProbe(Probe):
 
     def sample(self, sim, k, tau):
         data = self.sample_data(sim)
-        sweep = self.__dict__.get("_rdf_clusters")  # the rdf probe's sweep, shared (solver/probes.py)
+        sweep = self.__dict__.get("_shared_sweep")  # the order or rdf probe's sweep (solver/probes.py)
         if sweep is not None:
-            all_sizes = [sweep.result(data)[1]]
+            all_sizes = [sweep.sizes(data)]
         else:
             all_sizes = self.cluster_sizes_all(data.positions())
         mean, mmax, wmean = self._moments(all_sizes[0])
@@ -699,17 +708,17 @@ class OrderProbe(Probe):
         x = _wrapped_positions(positions, self._L)
         # sorted_pairs + bond_order in one sweep (the same sums in the same order: the same bits)
         re, im, nnb = neighbours.bond_order_sweep(x, self._L, self._rc)
-        # psi6 = re + i im, assembled by copies: the bits of ``re + 1j * im`` (the sums start at +0,
-        # so re and im are never -0, where that expression would give +0) at a third of its cost
-        psi = np.empty(re.shape, dtype=np.complex128)
-        psi.real = re
-        psi.imag = im
-        return psi, nnb
+        return _complex(re, im), nnb
 
     shares_sample_data = True
 
     def sample(self, sim, k, tau):
-        psi, nnb = self.psi6(self.sample_data(sim).positions())
+        sweep = self.__dict__.get("_psi6_clusters")  # shared with the clusters probe (solver/probes.py)
+        if sweep is not None:
+            re, im, nnb, _ = sweep.result(self.sample_data(sim))
+            psi = _complex(re, im)
+        else:
+            psi, nnb = self.psi6(self.sample_data(sim).positions())
         a = np.abs(psi)
         n = a.size
         crystal = (a > self.options["threshold"]) & (nnb >= self.options["min_neighbours"])

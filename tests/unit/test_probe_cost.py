@@ -194,21 +194,54 @@ def test_rdf_sweep_with_clusters_declines_a_cutoff_beyond_r_max_or_a_small_box()
     assert nb.pair_counts_and_cluster_sizes(x[:0], 20.0, edges, np.ones(1), 0.1) is None
 
 
-def test_make_probes_shares_the_rdf_sweep_with_one_cutoff_clusters_in_2d_only():
+def test_make_probes_shares_a_sweep_with_one_cutoff_clusters_in_2d_only():
     from solver.probes import make_probes
 
+    shared = ("_rdf_clusters", "_psi6_clusters", "_shared_sweep")
     scene = Scene(1500, packing_fraction=0.25, restitution=0.7, tc=1e-5, seed=3)
     r, c = make_probes(["rdf", "clusters"], scene)
-    assert r._rdf_clusters is c._rdf_clusters
+    assert r._rdf_clusters is c._shared_sweep
+    # with the order probe the clusters go with psi6 (cutoff 1.1 d within 1.2 d), the rdf counts alone
+    r, c, o = make_probes(["rdf", "clusters", "order"], scene)
+    assert o._psi6_clusters is c._shared_sweep and "_rdf_clusters" not in r.__dict__
+    # a cluster cutoff beyond psi6's: the rdf's sweep again
+    r, c, o = make_probes(["rdf", "clusters", "order"], scene, {"clusters": {"S": 0.25}})
+    assert r._rdf_clusters is c._shared_sweep and "_psi6_clusters" not in o.__dict__
     for names, opts in (
         (["rdf"], {}),
         (["clusters"], {}),
-        (["rdf", "clusters"], {"clusters": {"S": [0.1, 0.2]}}),  # several cutoffs: their own search
+        (["order"], {}),
+        (["rdf", "order"], {}),
+        (["rdf", "clusters", "order"], {"clusters": {"S": [0.1, 0.2]}}),  # several cutoffs: their own
         (["rdf", "clusters"], {"rdf": {"r_max": 1.06}}),  # the cutoff 1.1 d beyond r_max
     ):
-        assert not any("_rdf_clusters" in p.__dict__ for p in make_probes(names, scene, opts)), names
+        probes = make_probes(names, scene, opts)
+        assert not any(k in p.__dict__ for p in probes for k in shared), names
     scene3 = Scene(1500, packing_fraction=0.25, restitution=0.7, tc=1e-5, seed=3, dimension=3)
-    assert not any("_rdf_clusters" in p.__dict__ for p in make_probes(["rdf", "clusters"], scene3))
+    probes3 = make_probes(["rdf", "clusters", "order"], scene3)
+    assert not any(k in p.__dict__ for p in probes3 for k in shared)
+
+
+@pytest.mark.parametrize(
+    "names, opts",
+    [
+        (["energy", "clusters", "rdf", "order"], {}),  # clusters with psi6
+        (["clusters", "rdf"], {}),  # clusters with the rdf
+        (["order", "rdf", "clusters"], {"clusters": {"S": 0.2}}),  # 1.2 d: still within psi6's cutoff
+        (["rdf", "order", "clusters"], {"clusters": {"S": 0.3}}),  # beyond psi6's: with the rdf
+    ],
+)
+def test_probes_sharing_a_sweep_write_the_bits_they_write_alone(cooled, names, opts):
+    from solver.probes import make_probes
+
+    scene, sim = cooled
+    together = make_probes(names, scene, opts)
+    for p in together:
+        (alone,) = make_probes([p.name], scene, opts)
+        a, b = p.sample(sim, 0, 1.0), alone.sample(sim, 0, 1.0)
+        assert a.keys() == b.keys()
+        for key in a:
+            assert np.array_equal(bits(np.asarray(a[key])), bits(np.asarray(b[key]))), (p.name, key)
 
 
 def test_fused_cluster_sweep_in_a_box_of_two_cells_falls_back_to_the_pair_list():
