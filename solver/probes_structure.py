@@ -274,10 +274,15 @@ class ClusterProbe(Probe):
 
         return neighbours.cluster_sizes(_wrapped_positions(positions, self._L), self._L, self._d, self._S)
 
-    @staticmethod
-    def _moments(sizes):
-        n = float(sizes.sum())
-        return n / sizes.size, int(sizes.max()), float(np.sum(sizes.astype(np.float64) ** 2) / n)
+    def _moments(self, sizes):
+        """(<M>, M_max, sum M^2 / N) and the clusters per size bin of :func:`size_bin_edges`, from one
+        pass (:func:`solver.sample_kernels.size_moments`: exact integers, so the floats of the numpy
+        sums they stand for)."""
+        from solver.sample_kernels import size_moments
+
+        total, largest, squares, hist = size_moments(np.asarray(sizes, dtype=np.int64), self._edges)
+        n = float(total)
+        return n / sizes.size, int(largest), float(squares) / n, hist
 
     shares_sample_data = True
 
@@ -288,10 +293,7 @@ class ClusterProbe(Probe):
             all_sizes = [sweep.sizes(data)]
         else:
             all_sizes = self.cluster_sizes_all(data.positions())
-        mean, mmax, wmean = self._moments(all_sizes[0])
-        # clusters of each size 0 .. N, summed over the bins [e_b, e_b+1) (O(N), no search)
-        e = self._edges
-        counts = np.add.reduceat(np.bincount(all_sizes[0], minlength=e[-1]), e[:-1])
+        mean, mmax, wmean, counts = self._moments(all_sizes[0])
         out = {
             "mean_cluster_size": np.float64(mean),
             "max_cluster_size": np.int32(mmax),
@@ -300,9 +302,9 @@ class ClusterProbe(Probe):
         }
         if self._sensitivity:
             m = [self._moments(s) for s in all_sizes]
-            out["mean_cluster_size_by_cutoff"] = np.array([a for a, _, _ in m])
-            out["max_cluster_size_by_cutoff"] = np.array([b for _, b, _ in m], dtype=np.int32)
-            out["weight_mean_cluster_size_by_cutoff"] = np.array([c for _, _, c in m])
+            out["mean_cluster_size_by_cutoff"] = np.array([a for a, _, _, _ in m])
+            out["max_cluster_size_by_cutoff"] = np.array([b for _, b, _, _ in m], dtype=np.int32)
+            out["weight_mean_cluster_size_by_cutoff"] = np.array([c for _, _, c, _ in m])
         return out
 
 
@@ -719,9 +721,13 @@ class OrderProbe(Probe):
             psi = _complex(re, im)
         else:
             psi, nnb = self.psi6(self.sample_data(sim).positions())
+        from solver.sample_kernels import count_crystalline
+
         a = np.abs(psi)
         n = a.size
-        crystal = (a > self.options["threshold"]) & (nnb >= self.options["min_neighbours"])
+        crystal = count_crystalline(
+            a, nnb, float(self.options["threshold"]), int(self.options["min_neighbours"])
+        )
         for i in self._snap.due(tau):
             self._snap.tau[i] = tau
             self._snap.fields["psi6"][i] = a
@@ -729,7 +735,7 @@ class OrderProbe(Probe):
         return {
             "psi6_mean": np.float64(a.sum() / n),
             "psi6_global": np.float64(abs(psi.sum()) / n),
-            "crystalline_fraction": np.float64(np.count_nonzero(crystal) / n),
+            "crystalline_fraction": np.float64(crystal / n),
         }
 
     def get_state(self):

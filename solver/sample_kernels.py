@@ -165,3 +165,38 @@ def power(f, transpose):
                 else:
                     out[i, j, k] = p
     return out
+
+
+@njit(**JIT)
+def size_moments(sizes, edges):
+    """One pass over cluster sizes ((n_clusters,) int64 >= 1): ``(total, largest, sum of squares,
+    hist)``, all integers, ``hist[b]`` the clusters with ``edges[b] <= M < edges[b + 1]`` (the
+    integers of ``np.add.reduceat(np.bincount(sizes, minlength=edges[-1]), edges[:-1])`` for sizes
+    below ``edges[-1]``; a size outside the edges is left out of ``hist``). The sum of squares is
+    exact, and so is its float for ``N^2 < 2^53``, as numpy's float sum of the squares is."""
+    nb = edges.shape[0] - 1
+    hist = np.zeros(nb, dtype=np.int64)
+    total = 0
+    largest = 0
+    squares = 0
+    for i in range(sizes.shape[0]):
+        s = sizes[i]
+        total += s
+        squares += s * s
+        if s > largest:
+            largest = s
+        b = np.int64(np.searchsorted(edges, s, side="right")) - 1
+        if 0 <= b < nb:
+            hist[b] += 1
+    return total, largest, squares, hist
+
+
+@njit(**JIT)
+def count_crystalline(a, nnb, threshold, min_neighbours):
+    """The number of disks with ``a > threshold`` and ``nnb >= min_neighbours`` (``np.count_nonzero``
+    of the two tests, in one pass)."""
+    c = 0
+    for i in range(a.shape[0]):
+        if a[i] > threshold and nnb[i] >= min_neighbours:
+            c += 1
+    return c

@@ -157,3 +157,32 @@ def test_psi6_is_assembled_with_the_bits_of_re_plus_1j_im():
     assert np.any(nnb_ref == 0)  # disks without a neighbour: psi6 = 0 there
     assert np.array_equal(psi.view(np.int64), (re + 1j * im).view(np.int64))
     assert np.array_equal(nnb, nnb_ref)
+
+
+def test_cluster_moments_and_size_bins_are_those_of_the_numpy_sums():
+    from solver.probes_structure import size_bin_edges
+    from solver.sample_kernels import size_moments
+
+    rng = np.random.default_rng(12)
+    for n in (1, 9, 10, 137, 10000):
+        e = size_bin_edges(n)
+        for _ in range(10):  # a random partition of n disks into clusters, sizes 1 .. n
+            cuts = np.sort(rng.choice(np.arange(1, n), size=int(rng.integers(0, min(n, 50))), replace=False))
+            sizes = np.diff(np.concatenate([[0], cuts, [n]])).astype(np.int64)
+            total, largest, squares, hist = size_moments(sizes, e)
+            ref_hist = np.add.reduceat(np.bincount(sizes, minlength=e[-1]), e[:-1])
+            assert np.array_equal(hist, ref_hist) and total == n and hist.sum() == sizes.size
+            assert largest == sizes.max()
+            nf = float(sizes.sum())
+            assert bits(float(squares) / nf) == bits(float(np.sum(sizes.astype(np.float64) ** 2) / nf))
+
+
+def test_crystalline_count_is_numpys():
+    from solver.sample_kernels import count_crystalline
+
+    rng = np.random.default_rng(13)
+    a = rng.uniform(0, 1, 5000)
+    a[:10] = 0.7  # on the threshold: not counted (strict)
+    nnb = rng.integers(0, 8, 5000)
+    for thr, mn in ((0.7, 5), (0.0, 0), (0.95, 6)):
+        assert count_crystalline(a, nnb, thr, mn) == np.count_nonzero((a > thr) & (nnb >= mn))
