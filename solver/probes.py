@@ -955,7 +955,7 @@ def make_probes(
     else:
         probes = [_PROBE_CLASSES[n](scene, resolved[n]) for n in names]
     share_sample_data(probes)  # positions and velocities read once per sample (solver/probe_base.py)
-    _share_rdf_sweep(probes)
+    _share_sweeps(probes)
     return probes
 
 
@@ -1007,7 +1007,7 @@ class _Psi6ClusterSweep:
         return self.result(data)[3]
 
 
-def _share_rdf_sweep(probes) -> None:
+def _share_sweeps(probes) -> None:
     """Give a 2D ``clusters`` probe of one cutoff the sweep of another probe, where one serves both:
     the ``order`` probe's (:class:`_Psi6ClusterSweep`, when its cutoff holds the bonds:
     :func:`solver.neighbours.psi6_sweep_takes_clusters`), else the ``rdf`` probe's
