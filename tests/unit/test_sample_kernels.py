@@ -5,10 +5,9 @@ kinetic energy in rank order (2D and 3D, rows re-sorted or not), the collision c
 int32 wrap-around, the collision-count histogram, and the flow probe's values from its box fields.
 """
 
-import math
-
 import numpy as np
 import pytest
+from test_probe_cost import _flow_fourier_reference
 
 import solver.engine as E
 from solver import Scene, Simulation
@@ -85,40 +84,18 @@ def test_count_histogram_is_the_binning_of_the_wrapped_differences(options):
 
 
 def _numpy_flow_values(p, cnt, mass, jx, jy, ke, E_, K0):
-    """The former FlowProbe.sample from the box fields: numpy on each field apart."""
+    """The former FlowProbe.sample from the box fields: numpy on each field apart (the spectra and
+    the vortex length as in tests/unit/test_probe_cost.py, the energies here)."""
     occ = cnt > 0
     with np.errstate(invalid="ignore", divide="ignore"):
         kcg = np.where(occ, 0.5 * (jx * jx + jy * jy) / mass, 0.0)
         noise = np.where(cnt >= 2, (ke - kcg) / (cnt - 1), 0.0)
-        ux = np.where(occ, jx / mass, 0.0)
-        uy = np.where(occ, jy / mass, 0.0)
     flow = float(np.sum(np.where(cnt >= 2, kcg - noise, 0.0))) / K0
-    fx, fy, fr = np.fft.rfft2(np.stack([jx, jy, cnt.astype(np.float64)]))
-    jl = p._cx * fx + p._cy * fy
-    jt = p._cx * fy - p._cy * fx
-    norm = p._n / (2.0 * p._M * K0)
-    w = occ.astype(np.float64)
-    fa = np.fft.rfft(np.stack([uy, w]), axis=2)
-    fb = np.fft.rfft(np.stack([ux, w]), axis=1)
-    pa = np.sum(fa.real**2 + fa.imag**2, axis=1)
-    pb = np.sum(fb.real**2 + fb.imag**2, axis=2)
-    c_uy, c_w_x, c_ux, c_w_y = np.fft.irfft(np.concatenate([pa, pb]), n=p.boxes_per_side)
-    half = p.boxes_per_side // 2 + 1
-    with np.errstate(invalid="ignore", divide="ignore"):
-        c = (c_uy + c_ux)[:half] / (c_w_x + c_w_y)[:half]
-    vortex = math.nan
-    for r in range(1, half):
-        if c[r] <= 0.0:
-            vortex = (r - 1 + c[r - 1] / (c[r - 1] - c[r])) * p._b / p._d
-            break
     return {
         "flow_energy": flow,
         "thermal_energy": E_ - flow,
         "flow_energy_uncorrected": float(kcg.sum()) / K0,
-        "transverse_spectrum": norm * p._shell_mean(jt.real**2 + jt.imag**2),
-        "longitudinal_spectrum": norm * p._shell_mean(jl.real**2 + jl.imag**2),
-        "structure_factor": p._shell_mean(fr.real**2 + fr.imag**2) / p._n,
-        "vortex_length": vortex,
+        **_flow_fourier_reference(p, cnt, mass, jx, jy, K0),
     }
 
 
