@@ -498,9 +498,8 @@ class FlowProbe(Probe):
     def sample(self, sim, k, tau):
         data = self.sample_data(sim)
         cnt, mass, jx, jy, ke = self.fields(sim, data)
-        K = float(ke.sum())
         E = float(data.energy())
-        K0 = float(getattr(sim, "K0", 0.0)) or (K / E if E > 0 else math.nan)
+        K0 = float(getattr(sim, "K0", 0.0)) or (float(ke.sum()) / E if E > 0 else math.nan)
         out = self.values(cnt, mass, jx, jy, ke, E, K0)
         due = self._snap.due(tau)
         if due.size:
