@@ -245,6 +245,18 @@ def _find(parent, i):
     return i
 
 
+@njit(inline="always", **JIT)
+def _join(parent, i, j):
+    """Union of the trees of i and j; the smaller root stays (so ``parent[i] <= i`` always)."""
+    ri = _find(parent, np.int64(i))
+    rj = _find(parent, np.int64(j))
+    if ri != rj:
+        if ri < rj:
+            parent[rj] = ri
+        else:
+            parent[ri] = rj
+
+
 @njit(**JIT)
 def cluster_labels(n, pi, pj, pdx, pdy, diam, poly, S):
     """Connected components of the contact graph, one labelling per cutoff ``S[s]``.
@@ -271,13 +283,7 @@ def cluster_labels(n, pi, pj, pdx, pdy, diam, poly, S):
             else:
                 cut = f * diam[0]
             if pdx[k] * pdx[k] + pdy[k] * pdy[k] < cut * cut:
-                ri = _find(parent, i)
-                rj = _find(parent, j)
-                if ri != rj:
-                    if ri < rj:
-                        parent[rj] = ri
-                    else:
-                        parent[ri] = rj
+                _join(parent, i, j)
         nxt = 0
         for i in range(n):
             r = _find(parent, i)
@@ -394,13 +400,7 @@ def _cluster_roots(x, L, diam, poly, f):
                         else:
                             bond = r2 < cut02
                         if bond:
-                            ri = _find(parent, a)
-                            rj = _find(parent, b)
-                            if ri != rj:
-                                if ri < rj:
-                                    parent[rj] = ri
-                                else:
-                                    parent[ri] = rj
+                            _join(parent, a, b)
     return _root_sizes(parent)
 
 
@@ -803,13 +803,7 @@ def _rdf_sweep(x, L, edges, k, diam, poly, f):
                             else:
                                 bond = True
                             if bond:
-                                ri = _find(parent, aa)
-                                rj = _find(parent, b)
-                                if ri != rj:
-                                    if ri < rj:
-                                        parent[rj] = ri
-                                    else:
-                                        parent[ri] = rj
+                                _join(parent, aa, b)
                 a += 2 if two else 1
     for b in range(nb):
         counts[b] = slots[b + 1]
@@ -1013,18 +1007,6 @@ def psi6_and_cluster_sizes(x, L, rcut, diam, S):
         return None
     poly = bool(np.ptp(diam) > 0.0)
     return _psi6_sweep(x, float(L), float(rcut), diam if poly else diam[:1], poly, 1.0 + float(S))
-
-
-@njit(inline="always", **JIT)
-def _join(parent, i, j):
-    """Union of the trees of i and j; the smaller root stays (so ``parent[i] <= i`` always)."""
-    ri = _find(parent, np.int64(i))
-    rj = _find(parent, np.int64(j))
-    if ri != rj:
-        if ri < rj:
-            parent[rj] = ri
-        else:
-            parent[ri] = rj
 
 
 @njit(**JIT)
