@@ -118,8 +118,8 @@ def kernel_rows(n, scene, sim, x, L, d, edges, same_c, same_g, reps):
         ),
         ("rdf", lambda: nb.ckdtree_pair_counts(x, L, edges), lambda: nb.pair_counts(x, L, edges), same_g),
     ]
+    dd = np.asarray(d, dtype=np.float64)
     if hasattr(nb, "pair_counts_and_cluster_sizes"):  # the rdf's sweep also joins the clusters
-        dd = np.asarray(d, dtype=np.float64)
 
         def both():
             return nb.pair_counts(x, L, edges), nb.cluster_sizes(x, L, dd, [0.1])[0]
@@ -131,8 +131,9 @@ def kernel_rows(n, scene, sim, x, L, d, edges, same_c, same_g, reps):
         same_f = np.array_equal(g0, g1) and np.array_equal(np.sort(c0), np.sort(c1))
         rows.append(("rdf + clusters, one sweep (before: two)", both, fused, same_f))
     if hasattr(nb, "psi6_and_cluster_sizes"):  # the psi6 sweep also joins the clusters
-        dd = np.asarray(d, dtype=np.float64)
-        rc = 1.2 * scene.mean_diameter  # the order probe's default cutoff
+        from solver.probes import PROBE_DEFAULTS
+
+        rc = PROBE_DEFAULTS["order"]["cutoff"] * scene.mean_diameter
 
         def psi6_both():
             return nb.bond_order_sweep(x, L, rc), nb.cluster_sizes(x, L, dd, [0.1])[0]

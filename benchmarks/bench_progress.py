@@ -75,7 +75,7 @@ def main(argv=None) -> int:
     )
     (run,) = parse_spec(text, "progress.toml").runs
     # warm-up: load the numba kernels of this spec (a campaign's helper process has them loaded before
-    # its first run, study.runner._warm_up); a tiny run of the same spec does it
+    # its first run, study.runner.warm_up); a tiny run of the same spec does it
     tiny = text.replace(f"n_particles = {args.n}", "n_particles = 400").replace(
         f"tau_max = {args.tau_max}", "tau_max = 1.0"
     )

@@ -1045,7 +1045,7 @@ def warm_up() -> float:
     """Load the numba kernels of every 2D probe (from the on-disk cache, compiling them if it is empty)
     by sampling all of :data:`PROBE_NAMES` on a small scene, twice, so that a run's first sample does
     not pay it. The runner calls it in each helper process before the first run arrives
-    (``study.runner._warm_up``). Returns the seconds it took. The probes and the simulation made here
+    (``study.runner.warm_up``). Returns the seconds it took. The probes and the simulation made here
     are thrown away; nothing a later run computes depends on them."""
     import time
 

@@ -415,8 +415,7 @@ def conclude(co: CoordinatorBase, display: ProgressDisplay, stream, t0: float) -
             f"study: stopped by SIGTERM: {co.n_interrupted} run(s) checkpointed, {unfinished} not done; "
             f"exit code {EXIT_RESUBMIT} (resubmit): the same `study run` continues\n"
         )
-    if comm.size > 1:
-        polite_barrier(comm)
+    polite_barrier(comm)
     if co.stopping and unfinished:
         code = EXIT_RESUBMIT
     else:

@@ -40,18 +40,13 @@ class MpiCoordinator(CoordinatorBase):
         self.executor = executor  # rank 0's own runs
         self.hosts = {0: executor.host}
         self.active = set(range(1, comm.size))  # workers not yet told to stop
-        self._own_interrupted = False
 
     # -- stopping --
-    def check_stop(self) -> None:
-        """As the base class; and, once stopping, interrupt the own run (once)."""
-        super().check_stop()
-        if self.stopping and self.executor.busy and not self._own_interrupted:
-            self._own_interrupted = True
-            self.executor.interrupt()
-
     def _stop_in_flight(self) -> None:
-        """Tell the workers with a run in flight to checkpoint it (TAG_STOP)."""
+        """Have every run in flight checkpoint: rank 0's own (its helper interrupted, as the local
+        workers' are) and the workers' (TAG_STOP)."""
+        if self.executor.busy:
+            self.executor.interrupt()
         for rank in sorted({i["rank"] for i in self.running.values() if i["rank"] != 0}):
             self.comm.send(None, dest=rank, tag=TAG_STOP)
 
