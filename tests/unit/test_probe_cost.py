@@ -134,7 +134,11 @@ def test_rdf_bins_from_the_r2_table_are_scipys(edges):
     )
     r2 = r2[(r2 >= 0.0) & (r2 <= hi2)]
     want = np.searchsorted(ext, r2, side="left") - 1  # ext[s] < r2 <= ext[s + 1]
-    s = tab[(r2 * inv_h).astype(np.uint64)].astype(np.int64)
+    cell = (r2 * inv_h).astype(np.uint64)
+    s = tab[cell].astype(np.int64)
+    # the table's slot is the count of the edges e with e * inv_h below the cell (computed as the
+    # sweep computes the cell), so at most the edges inside the r^2's own cell are left to correct
+    assert np.array_equal(s, np.sum(e2[None, :] * inv_h < cell[:, None].astype(np.float64), axis=1))
     assert np.all(s <= want)
     if exact:
         assert np.array_equal(s + (ext[s + 1] < r2), want)
@@ -223,19 +227,20 @@ def test_make_probes_shares_a_sweep_with_one_cutoff_clusters_in_2d_only():
 
 
 @pytest.mark.parametrize(
-    "names, opts",
+    "names, opts, via",
     [
-        (["energy", "clusters", "rdf", "order"], {}),  # clusters with psi6
-        (["clusters", "rdf"], {}),  # clusters with the rdf
-        (["order", "rdf", "clusters"], {"clusters": {"S": 0.2}}),  # 1.2 d: still within psi6's cutoff
-        (["rdf", "order", "clusters"], {"clusters": {"S": 0.3}}),  # beyond psi6's: with the rdf
+        (["energy", "clusters", "rdf", "order"], {}, "_psi6_clusters"),  # clusters with psi6
+        (["clusters", "rdf"], {}, "_rdf_clusters"),  # clusters with the rdf
+        (["order", "rdf", "clusters"], {"clusters": {"S": 0.2}}, "_psi6_clusters"),  # 1.2 d: within psi6's
+        (["rdf", "order", "clusters"], {"clusters": {"S": 0.3}}, "_rdf_clusters"),  # beyond: with the rdf
     ],
 )
-def test_probes_sharing_a_sweep_write_the_bits_they_write_alone(cooled, names, opts):
+def test_probes_sharing_a_sweep_write_the_bits_they_write_alone(cooled, names, opts, via):
     from solver.probes import make_probes
 
     scene, sim = cooled
     together = make_probes(names, scene, opts)
+    assert any(via in p.__dict__ for p in together)  # the sweep is shared as the case says
     for p in together:
         (alone,) = make_probes([p.name], scene, opts)
         a, b = p.sample(sim, 0, 1.0), alone.sample(sim, 0, 1.0)
@@ -327,17 +332,7 @@ def test_flow_fourier_modes_of_the_stacked_fields_are_the_bits_of_one_field_at_a
     ref = _flow_fourier_reference(p, cnt, mass, jx, jy, float(sim.K0))
     for key, val in ref.items():
         assert np.array_equal(bits(np.asarray(out[key])), bits(np.asarray(val))), key
-    # random fields, of any scale, with empty boxes
-    rng = np.random.default_rng(11)
-    for _ in range(20):
-        shape = (p.boxes_per_side,) * 2
-        cnt = rng.integers(0, 4, shape)
-        mass = cnt * 1.0
-        jx, jy = rng.normal(size=(2, *shape)) * 10.0 ** rng.uniform(-8, 2) * (cnt > 0)
-        ref = _flow_fourier_reference(p, cnt, mass, jx, jy, 1.0)
-        got = p.values(cnt, mass, jx, jy, np.zeros(shape), 1.0, 1.0)
-        for key, val in ref.items():
-            assert np.array_equal(bits(np.asarray(got[key])), bits(np.asarray(val))), key
+    # random fields of any scale: test_sample_kernels.py::test_flow_values_are_the_bits_of_the_numpy_code
 
 
 def test_bond_order_sweep_is_the_pair_list_psi6_bit_for_bit(cooled):
@@ -484,8 +479,9 @@ def test_psi6_sweep_with_clusters_gives_the_bits_of_psi6_and_the_clusters(cooled
             diam = diam * rng.uniform(0.8, 1.0, diam.size)
         rc = 1.2 * d
         ref = nb.bond_order_sweep(x, box, rc)
-        for got, want in zip(ref, _psi6_reference(x, box, rc)):
-            assert np.array_equal(bits(got), bits(want))
+        if not poly:  # psi6 does not depend on the diameters: against the pair list once
+            for got, want in zip(ref, _psi6_reference(x, box, rc)):
+                assert np.array_equal(bits(got), bits(want))
         for S in (0.0, 0.1, 0.2):
             out = nb.psi6_and_cluster_sizes(x, box, rc, diam, S)
             assert out is not None

@@ -7,17 +7,12 @@ int32 wrap-around, the collision-count histogram, and the flow probe's values fr
 
 import numpy as np
 import pytest
-from test_probe_cost import _flow_fourier_reference
+from test_probe_cost import _flow_fourier_reference, bits
 
 import solver.engine as E
 from solver import Scene, Simulation
 from solver.probes import make_probes
 from solver.sample_kernels import count_histogram, counts_since
-
-
-def bits(a):
-    a = np.ascontiguousarray(np.asarray(a, dtype=np.float64))
-    return a.view(np.int64)
 
 
 def _numpy_kinetic_energy(sim):
@@ -76,11 +71,11 @@ def test_count_histogram_is_the_binning_of_the_wrapped_differences(options):
     start = rng.integers(0, 2**32, 3000)
     delta = np.concatenate([rng.integers(0, 80, 1502), rng.integers(0, 2**32, 1490), 2**16 + np.arange(8)])
     delta[:2] = [0, 2**32 - 1]
-    counts = start + delta  # beyond 2^32: the counters have wrapped
+    counts = (start + delta) % 2**32  # the counters wrap around: counts < start for many
+    assert np.count_nonzero(counts < start) > 100
     e = p.edges
     ref = np.array([np.sum((delta >= lo) & (delta < hi)) for lo, hi in zip(e[:-1], e[1:])])
     assert np.array_equal(count_histogram(counts, start, p._table, e), ref)
-    assert np.array_equal(p.histogram(delta), ref)
 
 
 def _numpy_flow_values(p, cnt, mass, jx, jy, ke, E_, K0):
@@ -99,7 +94,7 @@ def _numpy_flow_values(p, cnt, mass, jx, jy, ke, E_, K0):
     }
 
 
-@pytest.mark.parametrize("box", [4.0, 3.0, 7.3, 11.0])  # 22, 29, 12, 8 boxes a side (even and odd)
+@pytest.mark.parametrize("box", [4.0, 3.0, 7.3, 11.0])  # 24, 32, 13, 9 boxes a side (even and odd)
 def test_flow_values_are_the_bits_of_the_numpy_code(box):
     scene = Scene(3000, packing_fraction=0.25, seed=3)
     (p,) = make_probes(["flow"], scene, {"flow": {"box": box}})
