@@ -20,6 +20,10 @@ def sim_velocities(sim) -> np.ndarray:
     return np.ascontiguousarray(sim.velocities, dtype=np.float64)
 
 
+#: The reads a probe can declare (:attr:`Probe.reads`), in the order of ``Simulation.sample_reads``.
+READS = ("positions", "velocities", "energy", "counts")
+
+
 def _state_key(sim) -> tuple:
     """What changes whenever a simulation advances: its time and collision count."""
     return (float(getattr(sim, "t", math.nan)), int(getattr(sim, "collisions", -1)))
@@ -32,19 +36,47 @@ class SampleData:
     kernels shared by two probes (:meth:`shared`). The probes only read them (never write into
     them), so a probe sees the bits it would read itself."""
 
-    __slots__ = ("sim", "key", "_pos", "_vel", "_wrapped", "_energy", "_counts", "_memo")
+    __slots__ = ("sim", "key", "_pos", "_vel", "_wrapped", "_energy", "_counts", "_memo", "_wants", "_inside")
 
-    def __init__(self, sim):
+    def __init__(self, sim, wants: frozenset | None = None):
         self.sim = sim
         self.key = _state_key(sim)
         self._pos = self._vel = self._energy = self._counts = None
         self._wrapped: dict[float, np.ndarray] = {}
         self._memo: dict = {}
+        #: the reads (:attr:`Probe.reads`) of the probes sharing this sample, made in one pass at the
+        #: first of them (:meth:`_read_together`); None: each read on its own
+        self._wants = wants
+        self._inside = None  # the box side L when the positions are known to be in [0, L)
+
+    def _read_together(self) -> None:
+        """The wanted reads in one pass over the simulation's rows (``sim.sample_reads``, a 2D
+        :class:`solver.Simulation`; the same bits as the properties), once; nothing for other
+        objects, whose reads are then made one at a time."""
+        wants, self._wants = self._wants, None
+        reads = getattr(self.sim, "sample_reads", None)
+        got = None if reads is None else reads(*(k in wants for k in READS))
+        if got is None:
+            return
+        pos, vel, energy, counts, inside = got
+        if pos is not None:
+            self._pos = pos
+            if inside:
+                self._inside = float(self.sim.L)
+        if vel is not None:
+            self._vel = vel
+        if energy is not None:
+            self._energy = energy
+        if counts is not None:
+            self._counts = counts
 
     def collision_counts(self) -> np.ndarray:
         """``sim.collision_counts`` as an (N,) int64 array (``np.asarray(..., dtype=np.int64)``)."""
         if self._counts is None:
-            self._counts = np.asarray(self.sim.collision_counts, dtype=np.int64)
+            if self._wants is not None:
+                self._read_together()
+            if self._counts is None:
+                self._counts = np.asarray(self.sim.collision_counts, dtype=np.int64)
         return self._counts
 
     def shared(self, key, compute):
@@ -57,26 +89,39 @@ class SampleData:
     def energy(self):
         """``sim.energy()`` (E = K / K(0), Luding 2002, Eq. (3)), as the simulation returns it."""
         if self._energy is None:
-            self._energy = self.sim.energy()
+            if self._wants is not None:
+                self._read_together()
+            if self._energy is None:
+                self._energy = self.sim.energy()
         return self._energy
 
     def positions(self) -> np.ndarray:
         if self._pos is None:
-            self._pos = sim_positions(self.sim)
+            if self._wants is not None:
+                self._read_together()
+            if self._pos is None:
+                self._pos = sim_positions(self.sim)
         return self._pos
 
     def velocities(self) -> np.ndarray:
         if self._vel is None:
-            self._vel = sim_velocities(self.sim)
+            if self._wants is not None:
+                self._read_together()
+            if self._vel is None:
+                self._vel = sim_velocities(self.sim)
         return self._vel
 
     def wrapped_positions(self, L: float) -> np.ndarray:
-        """:func:`solver.neighbours.wrapped` of :meth:`positions` (contiguous float64)."""
+        """:func:`solver.neighbours.wrapped` of :meth:`positions` (contiguous float64): the positions
+        themselves when the read found them all in ``[0, L)`` already (``wrapped``'s own test)."""
         x = self._wrapped.get(L)
         if x is None:
-            from solver.neighbours import wrapped
+            x = self.positions()
+            if self._inside != L:
+                from solver.neighbours import wrapped
 
-            x = self._wrapped[L] = np.ascontiguousarray(wrapped(self.positions(), L))
+                x = np.ascontiguousarray(wrapped(x, L))
+            self._wrapped[L] = x
         return x
 
 
@@ -89,27 +134,30 @@ class SampleCache:
     it while the simulation is the same object at the same time and collision count (a probe sampled
     on its own, or on another simulation, reads afresh)."""
 
-    __slots__ = ("leader", "data")
+    __slots__ = ("leader", "data", "wants")
 
     def __init__(self):
         self.leader = None
         self.data: SampleData | None = None
+        self.wants: frozenset = frozenset()  # the union of the sharing probes' reads
 
     def get(self, probe, sim) -> SampleData:
         d = self.data
         if probe is self.leader or d is None or d.sim is not sim or d.key != _state_key(sim):
-            d = self.data = SampleData(sim)
+            d = self.data = SampleData(sim, self.wants)
         return d
 
 
 def share_sample_data(probes) -> None:
-    """Give the probes one :class:`SampleCache`, led by the first of them that reads shared data."""
+    """Give the probes one :class:`SampleCache`, led by the first of them that reads shared data; the
+    reads they declare (:attr:`Probe.reads`) are made in one pass at each sample."""
     cache = SampleCache()
     for p in probes:
         if p.shares_sample_data:
             if cache.leader is None:
                 cache.leader = p
             p._sample_cache = cache
+            cache.wants = cache.wants | frozenset(p.reads)
 
 
 class Probe:
@@ -119,6 +167,10 @@ class Probe:
     bookkeeping: frozenset = frozenset()
     #: True for a probe whose :meth:`sample` reads :meth:`sample_data` (positions, velocities).
     shares_sample_data: bool = False
+    #: What :meth:`sample` usually reads of :meth:`sample_data` (names of :data:`READS`): a probe list
+    #: makes the reads of all its probes in one pass over the rows. Only a hint: a read not declared
+    #: is made on its own when asked for, with the same bits.
+    reads: frozenset = frozenset({"positions"})
 
     def sample_data(self, sim) -> SampleData:
         """This sample's shared arrays (:class:`SampleData`); call it once, at the start of

@@ -136,6 +136,7 @@ class EnergyProbe(Probe):
         }
 
     shares_sample_data = True
+    reads = frozenset({"energy"})
 
     def sample(self, sim, k, tau):
         now = (int(sim.collisions), int(sim.elastic_collisions))
@@ -502,6 +503,7 @@ class CollisionCountProbe(Probe):
         self._start_t = float(sim.t)
 
     shares_sample_data = True
+    reads = frozenset({"counts"})
 
     def sample(self, sim, k, tau):
         from solver.sample_kernels import count_histogram
@@ -595,6 +597,7 @@ class SnapshotProbe(Probe):
         return {}
 
     shares_sample_data = True
+    reads = frozenset({"counts"})  # the positions only at a snapshot
 
     def sample(self, sim, k, tau):
         return self._sample(sim, self.sample_data(sim), tau)
@@ -861,6 +864,7 @@ class VelocityProbe(Probe):
         return e * (e.size / total)
 
     shares_sample_data = True
+    reads = frozenset({"velocities"})
 
     def sample(self, sim, k, tau):
         v = self.sample_data(sim).velocities()

@@ -480,6 +480,7 @@ class FlowProbe(Probe):
         }
 
     shares_sample_data = True
+    reads = frozenset({"positions", "velocities", "energy"})
 
     def fields(self, sim, data=None):
         """Per-box count, mass, momentum (2) and kinetic energy, (nb, nb) each, indexed [box_y, box_x]."""

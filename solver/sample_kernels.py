@@ -200,3 +200,47 @@ def count_crystalline(a, nnb, threshold, min_neighbours):
         if a[i] > threshold and nnb[i] >= min_neighbours:
             c += 1
     return c
+
+
+@njit(**JIT)
+def read_rows(P, ids, rank, ranked, I, c0, L, cols, want_pos, want_vel, want_ke, want_counts):
+    """The reads of one 2D sample in one pass over the engine's rows (``P``, and ``I`` for the counts),
+    each a C-contiguous array in particle order (size 0 when not wanted); ``cols`` = ``(X, VX, VY,
+    IMASS, CC)``, the columns of :mod:`solver.engine` (``Y = X + 1``):
+
+    * ``pos`` (N, 2): :func:`solver.neighbours.gather_rows` ``(P, ids, X, L)`` (``Simulation.positions``);
+    * ``vel`` (N, 2): ``gather_rows(P, ids, VX, 0.0)`` (``Simulation.velocities``);
+    * ``terms`` (N,): :func:`kinetic_terms` ``(P, rank, ranked, VX, VY, -1, IMASS)`` (in rank order);
+    * ``counts`` (N,) int64: :func:`counts_since` ``(I, CC, c0, ids)`` (``Simulation.collision_counts``);
+    * ``inside``: whether every position is in ``[0, L)`` (the test of
+      :func:`solver.neighbours.wrapped`, which then returns the positions as they are).
+
+    Every value is computed with the operations of the kernel it stands for, so the bits are theirs."""
+    n = P.shape[0]
+    pos = np.empty((n if want_pos else 0, 2))
+    vel = np.empty((n if want_vel else 0, 2))
+    terms = np.empty(n if want_ke else 0)
+    counts = np.empty(n if want_counts else 0, dtype=np.int64)
+    cx, cvx, cvy, cim, ccc = cols
+    inside = n > 0
+    for i in range(n):
+        j = ids[i]
+        if want_pos:
+            for c in range(2):
+                p = P[i, cx + c]
+                if not (0.0 < p < L):
+                    p = p % L
+                    if not (p >= 0.0 and p < L):
+                        inside = False
+                pos[j, c] = p
+        if want_vel or want_ke:
+            vx = P[i, cvx]
+            vy = P[i, cvy]
+            if want_vel:
+                vel[j, 0] = vx
+                vel[j, 1] = vy
+            if want_ke:
+                terms[rank[i] if ranked else i] = (vx * vx + vy * vy) / P[i, cim]
+        if want_counts:
+            counts[j] = (np.int64(I[i, ccc]) - np.int64(c0[i])) & 0xFFFFFFFF
+    return pos, vel, terms, counts, inside

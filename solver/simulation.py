@@ -706,6 +706,28 @@ class Simulation:
         """E = K(t) / K(0) (Luding 2002, Eq. (3))."""
         return self.kinetic_energy() / self.K0
 
+    def sample_reads(self, positions: bool, velocities: bool, energy: bool, counts: bool):
+        """The reads a probe sample asks for, in one pass over the rows (2D; None in 3D):
+        ``(positions, velocities, energy, collision_counts, inside)``, each what its property (or
+        :meth:`energy`) returns, bit for bit, or None when not asked for; ``inside``: every position
+        is in ``[0, L)`` (:func:`solver.sample_kernels.read_rows`)."""
+        if self.dimension == 3:
+            return None
+        from solver.sample_kernels import read_rows
+
+        ranked = bool(getattr(self, "_ranked", False))
+        cols = (E.X, E.VX, E.VY, E.IMASS, E.CC)
+        rows = (self.P, self.ids, self.rank, ranked, self.I, self.ccount0, float(self.L), cols)
+        pos, vel, terms, cnt, inside = read_rows(*rows, positions, velocities, energy, counts)
+        e = (0.5 * float(np.sum(terms))) / self.K0 if energy else None  # = kinetic_energy() / K0
+        return (
+            pos if positions else None,
+            vel if velocities else None,
+            e,
+            cnt if counts else None,
+            bool(inside) if positions else False,
+        )
+
     @property
     def vbar(self) -> float:
         """vbar = sqrt(T / m) (m/s), m the mean mass: sqrt(K / (N m)) in 2D, sqrt(2 K / (3 N m)) in 3D."""

@@ -158,3 +158,60 @@ def test_crystalline_count_is_numpys():
     nnb = rng.integers(0, 8, 5000)
     for thr, mn in ((0.7, 5), (0.0, 0), (0.95, 6)):
         assert count_crystalline(a, nnb, thr, mn) == np.count_nonzero((a > thr) & (nnb >= mn))
+
+
+def _numpy_reads(sim):
+    """The reads of a sample as numpy made them before the gather kernels: positions ``P[:, X:Y+1] %
+    L`` and velocities scattered by id, the energy of :func:`_numpy_kinetic_energy`, the counts."""
+    pos = np.empty((sim.P.shape[0], 2))
+    pos[sim.ids] = sim.P[:, E.X : E.Y + 1] % sim.L
+    vel = np.empty_like(pos)
+    vel[sim.ids] = sim.P[:, E.VX : E.VY + 1]
+    cnt = np.empty(sim.P.shape[0], dtype=np.int64)
+    cnt[sim.ids] = (sim.I[:, E.CC] - sim.ccount0).astype(np.uint32).astype(np.int64)
+    return pos, vel, _numpy_kinetic_energy(sim) / sim.K0, cnt
+
+
+def test_reads_in_one_pass_are_the_bits_of_the_numpy_reads():
+    from solver.probe_base import READS, SampleData
+
+    rng = np.random.default_rng(14)
+    scene = Scene(700, packing_fraction=0.2, restitution=0.8, seed=3, diameters=rng.uniform(0.8, 1.2, 700))
+    sim = Simulation(scene, bookkeeping={"counts"})
+    sim.advance_collisions(3000)
+    sim._resort_rows()  # rows in another order than their ranks and ids
+    assert sim._ranked
+    sim.I[:3, E.CC] = np.iinfo(np.int32).min  # counters across the wrap-around
+    sim.ccount0[:3] = np.iinfo(np.int32).max
+    for edge in (False, True):
+        if edge:  # coordinates on and beyond the box edges (each folded as np.mod folds it)
+            sim.P[:4, E.X] = [0.0, -0.0, sim.L, -1e-300]
+        pos, vel, energy, cnt = _numpy_reads(sim)
+        for wants in ([], ["positions"], ["energy", "counts"], list(READS)):
+            d = SampleData(sim, frozenset(wants))
+            assert np.array_equal(bits(d.positions()), bits(pos))
+            assert np.array_equal(bits(d.velocities()), bits(vel))
+            assert bits(d.energy()) == bits(energy)
+            assert np.array_equal(d.collision_counts(), cnt)
+            x = d.wrapped_positions(sim.L)
+            assert (x is d.positions()) == (not edge)  # inside [0, L): wrapped's own test
+            assert np.all((x >= 0) & (x < sim.L))
+    sim.P[:4, E.X] = 0.5 * sim.L
+
+
+def test_a_probe_list_reads_its_sample_in_one_pass(monkeypatch):
+    scene = Scene(500, packing_fraction=0.2, restitution=0.8, seed=1)
+    sim = Simulation(scene, bookkeeping={"counts"})
+    sim.advance_collisions(2000)
+    calls = []
+    reads = Simulation.sample_reads
+    monkeypatch.setattr(Simulation, "sample_reads", lambda s, *a: calls.append(a) or reads(s, *a))
+    names = ["energy", "collision_counts", "snapshot", "velocity", "flow", "order"]
+    a = make_probes(names, scene)
+    got = [p.sample(sim, 0, 1.0) for p in a]
+    assert calls == [(True, True, True, True)]
+    alone = [make_probes([n], scene)[0].sample(sim, 0, 1.0) for n in names]
+    for ra, rb in zip(got, alone):
+        assert ra.keys() == rb.keys()
+        for key in ra:
+            assert np.array_equal(bits(np.asarray(ra[key])), bits(np.asarray(rb[key]))), key
