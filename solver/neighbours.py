@@ -937,31 +937,38 @@ def bond_order(order, pa, pb, pdx, pdy, rcut):
 
 @njit(**JIT)
 def box_sums(x, v, m, b, nb):
-    """Per-box count, mass, momentum (x, y) and kinetic energy of the ``flow`` probe, one pass.
+    """Per-box count, mass, momentum (x, y) and kinetic energy of the ``flow`` probe.
 
     Box ``(iy, ix)`` with ``ix = min(int(x / b), nb - 1)`` (the same for y); returns five ``(nb, nb)``
     arrays indexed ``[iy, ix]``: count (int64), sum m, sum m v_x, sum m v_y, sum ``(m / 2) (v_x^2 +
     v_y^2)`` (float64). Each sum adds the particles in index order with the terms computed as
     ``numpy.bincount(c, weights=...)`` computes them (``m * v_x``, ``0.5 * m * (v_x**2 + v_y**2)``), so
-    the bits are those of the bincounts it replaces."""
+    the bits are those of the bincounts it replaces. The box coordinates of all particles first, in a
+    loop over the flat coordinates (the divisions pipelined, not waiting for the sums), then the sums
+    (0.7x the time of one loop doing both, N = 1e4)."""
     n = x.shape[0]
-    cnt = np.zeros((nb, nb), dtype=np.int64)
-    mass = np.zeros((nb, nb))
-    jx = np.zeros((nb, nb))
-    jy = np.zeros((nb, nb))
-    ke = np.zeros((nb, nb))
+    xf = np.ascontiguousarray(x).reshape(2 * n)
+    q = np.empty(2 * n, dtype=np.int64)
+    top = nb - 1
+    for j in range(2 * n):
+        q[j] = min(int(xf[j] / b), top)
+    cnt = np.zeros(nb * nb, dtype=np.int64)
+    mass = np.zeros(nb * nb)
+    jx = np.zeros(nb * nb)
+    jy = np.zeros(nb * nb)
+    ke = np.zeros(nb * nb)
     for i in range(n):
-        ix = min(int(x[i, 0] / b), nb - 1)
-        iy = min(int(x[i, 1] / b), nb - 1)
+        k = q[2 * i + 1] * nb + q[2 * i]
         mi = m[i]
         vx = v[i, 0]
         vy = v[i, 1]
-        cnt[iy, ix] += 1
-        mass[iy, ix] += mi
-        jx[iy, ix] += mi * vx
-        jy[iy, ix] += mi * vy
-        ke[iy, ix] += (0.5 * mi) * (vx * vx + vy * vy)
-    return cnt, mass, jx, jy, ke
+        cnt[k] += 1
+        mass[k] += mi
+        jx[k] += mi * vx
+        jy[k] += mi * vy
+        ke[k] += (0.5 * mi) * (vx * vx + vy * vy)
+    s = (nb, nb)
+    return cnt.reshape(s), mass.reshape(s), jx.reshape(s), jy.reshape(s), ke.reshape(s)
 
 
 @njit(**JIT)
