@@ -376,6 +376,7 @@ class FlowProbe(Probe):
         self.options["taus"] = tuple(float(t) for t in taus)
         self._L, self._d, self._nb = L, d, nb
         self._b = L / nb
+        self._bd = np.array([self._b, d])  # the vortex length's r * b / d (solver.sample_kernels.first_zero)
         self._m = np.ascontiguousarray(scene.mass_array(), dtype=np.float64)
         self._M = float(self._m.sum())
         self._n = scene.n_particles
@@ -518,52 +519,33 @@ class FlowProbe(Probe):
     def values(self, cnt, mass, jx, jy, ke, E, K0):
         """The variables of one sample (all but the snapshots) from the box fields of :meth:`fields`,
         the energy E = K / K(0) and K(0)."""
-        from solver.sample_kernels import flow_grid, flow_spectra
+        from solver.sample_kernels import first_zero, flow_grid_sums, flow_modes
 
-        # per box: kcg = |J|^2 / (2 M), the flow term with the noise removed, and the fields of the
-        # transforms (jx, jy, n; u_y, w along x; u_x, w along y, transposed)
-        kcg, fl, f = flow_grid(cnt, mass, jx, jy, ke)
-        flow = float(np.sum(fl)) / K0
+        # per box: kcg = |J|^2 / (2 M), the flow term with the noise removed (both summed as np.sum
+        # sums), and the fields of the transforms (jx, jy, n; u_y, w along x; u_x, w along y, transposed)
+        fl_sum, kcg_sum, f = flow_grid_sums(cnt, mass, jx, jy, ke)
+        flow = float(fl_sum) / K0
         # one real transform along the last axis for all seven fields (each row's transform is the
         # one it gets alone), then along the second axis for jx, jy and n (their rfft2)
         rows = np.fft.rfft(f, axis=2)
         fx, fy, fr = np.fft.fft(rows[:3], axis=1)
-        sums = flow_spectra(fx, fy, fr, self._cx, self._cy, self._shell, self._wgt, self._smax + 1)
         norm = self._n / (2.0 * self._M * K0)
+        # the shell means of the spectra, and the power sums of the vortex correlation: the circular
+        # autocorrelations along x (of u_y and w) and along y (of u_x and w), each summed over the
+        # other axis, are one inverse transform of the four
+        tr, lo, sf, p = flow_modes(
+            fx, fy, fr, self._cx, self._cy, self._shell, self._wgt, self._modes, norm, self._n, rows[3:]
+        )
+        vortex = first_zero(np.fft.irfft(p, n=self._nb), self._bd)
         return {
             "flow_energy": np.float64(flow),
             "thermal_energy": np.float64(E - flow),
-            "flow_energy_uncorrected": np.float64(float(kcg.sum()) / K0),
-            "transverse_spectrum": norm * (sums[0, : self._smax] / self._modes),
-            "longitudinal_spectrum": norm * (sums[1, : self._smax] / self._modes),
-            "structure_factor": (sums[2, : self._smax] / self._modes) / self._n,
-            "vortex_length": np.float64(self._vortex_length(rows[3:])),
+            "flow_energy_uncorrected": np.float64(float(kcg_sum) / K0),
+            "transverse_spectrum": tr,
+            "longitudinal_spectrum": lo,
+            "structure_factor": sf,
+            "vortex_length": np.float64(vortex),
         }
-
-    def _vortex_length(self, rows):
-        """First zero of the transverse velocity correlation (in d), see the class docstring.
-
-        ``rows``: the transforms along the last axis of ``u_y, w`` (along x) and of ``u_x^T, w^T``
-        (along y), from :func:`solver.sample_kernels.flow_grid`'s fields."""
-        from solver.sample_kernels import power
-
-        nb = self._nb
-        # the circular autocorrelations along x (of u_y and w) and along y (of u_x and w), each summed
-        # over the other axis: the power of each transform, summed over the other axis, and one
-        # inverse of the four (the same one-dimensional transforms and sums as one field at a time)
-        pa = np.sum(power(rows[:2], False), axis=1)
-        pb = np.sum(power(rows[2:], True), axis=2)
-        c_uy, c_w_x, c_ux, c_w_y = np.fft.irfft(np.concatenate([pa, pb]), n=nb)
-        num = c_uy + c_ux  # u_y along x, u_x along y: the transverse components
-        den = c_w_x + c_w_y
-        half = nb // 2 + 1
-        with np.errstate(invalid="ignore", divide="ignore"):
-            c = num[:half] / den[:half]
-        for r in range(1, half):
-            if c[r] <= 0.0:
-                r0 = r - 1 + c[r - 1] / (c[r - 1] - c[r])
-                return r0 * self._b / self._d
-        return math.nan
 
     def get_state(self):
         return self._snap.get_state()

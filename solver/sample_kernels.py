@@ -149,25 +149,6 @@ def flow_spectra(fx, fy, fr, cx, cy, shell, wgt, nbins):
 
 
 @njit(**JIT)
-def power(f, transpose):
-    """``f.real ** 2 + f.imag ** 2`` of a complex array ``f`` (3D) as a C-contiguous float array, of
-    the shape of ``f`` or, with ``transpose``, of ``f.transpose(0, 2, 1)`` (the layout in which the
-    caller's numpy reduction adds the terms as before)."""
-    a, b, c = f.shape
-    out = np.empty((a, c, b) if transpose else (a, b, c))
-    for i in range(a):
-        for j in range(b):
-            for k in range(c):
-                z = f[i, j, k]
-                p = z.real * z.real + z.imag * z.imag
-                if transpose:
-                    out[i, k, j] = p
-                else:
-                    out[i, j, k] = p
-    return out
-
-
-@njit(**JIT)
 def size_moments(sizes, edges):
     """One pass over cluster sizes ((n_clusters,) int64 >= 1): ``(total, largest, sum of squares,
     hist)``, all integers, ``hist[b]`` the clusters with ``edges[b] <= M < edges[b + 1]`` (the
@@ -244,3 +225,164 @@ def read_rows(P, ids, rank, ranked, I, c0, L, cols, want_pos, want_vel, want_ke,
         if want_counts:
             counts[j] = (np.int64(I[i, ccc]) - np.int64(c0[i])) & 0xFFFFFFFF
     return pos, vel, terms, counts, inside
+
+
+@njit(**JIT)
+def _pairwise_sum(a, start, n, stride):
+    """``np.sum`` of ``n`` doubles ``a[start + i * stride]`` with its bits: numpy starts the sum at its
+    identity, +0, and adds the pairwise sum of the terms (below 8 terms one after the other from -0;
+    up to 128 eight partial sums, combined ``((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))``, then
+    the rest one after the other; above 128 the two halves, split at a multiple of 8)."""
+    return 0.0 + _pairwise(a, start, n, stride)
+
+
+@njit(**JIT)
+def _pairwise_block(a, start, n, stride):
+    """numpy's pairwise sum of at most 128 terms (see :func:`_pairwise_sum`)."""
+    if n < 8:
+        res = -0.0
+        for i in range(n):
+            res += a[start + i * stride]
+        return res
+    r0 = a[start]
+    r1 = a[start + stride]
+    r2 = a[start + 2 * stride]
+    r3 = a[start + 3 * stride]
+    r4 = a[start + 4 * stride]
+    r5 = a[start + 5 * stride]
+    r6 = a[start + 6 * stride]
+    r7 = a[start + 7 * stride]
+    m = n - n % 8
+    for i in range(8, m, 8):
+        k = start + i * stride
+        r0 += a[k]
+        r1 += a[k + stride]
+        r2 += a[k + 2 * stride]
+        r3 += a[k + 3 * stride]
+        r4 += a[k + 4 * stride]
+        r5 += a[k + 5 * stride]
+        r6 += a[k + 6 * stride]
+        r7 += a[k + 7 * stride]
+    res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+    for i in range(m, n):
+        res += a[start + i * stride]
+    return res
+
+
+@njit(**JIT)
+def _pairwise(a, start, n, stride):
+    """numpy's pairwise sum (see :func:`_pairwise_sum`): its recursion (``left + right`` of the two
+    halves down to blocks of 128) walked with a stack of frames, as numba's on-disk cache does not
+    keep recursive functions safely."""
+    if n <= 128:
+        return _pairwise_block(a, start, n, stride)
+    fs = np.empty(64, dtype=np.int64)  # frame: first term, terms, phase (0 new, 1 left pending,
+    fn = np.empty(64, dtype=np.int64)  # 2 right pending) and the left half's sum
+    fp = np.empty(64, dtype=np.int64)
+    fl = np.empty(64)
+    d = 0
+    fs[0] = start
+    fn[0] = n
+    fp[0] = 0
+    val = 0.0
+    have = False  # val is the sum of the frame just finished, for frame d
+    while True:
+        if have:
+            if d < 0:
+                return val
+            if fp[d] == 1:  # the left half is done: the right half next
+                fl[d] = val
+                fp[d] = 2
+                n2 = fn[d] // 2
+                n2 -= n2 % 8
+                fs[d + 1] = fs[d] + n2 * stride
+                fn[d + 1] = fn[d] - n2
+                fp[d + 1] = 0
+                d += 1
+                have = False
+            else:
+                val = fl[d] + val
+                d -= 1
+            continue
+        if fn[d] <= 128:
+            val = _pairwise_block(a, fs[d], fn[d], stride)
+            d -= 1
+            have = True
+            continue
+        fp[d] = 1
+        n2 = fn[d] // 2
+        n2 -= n2 % 8
+        fs[d + 1] = fs[d]
+        fn[d + 1] = n2
+        fp[d + 1] = 0
+        d += 1
+
+
+@njit(**JIT)
+def flow_grid_sums(cnt, mass, jx, jy, ke):
+    """:func:`flow_grid` and the sums over the boxes of its ``fl`` and ``kcg`` (``np.sum``'s, in its
+    pairwise order): ``(sum fl, sum kcg, fields)``."""
+    kcg, fl, f = flow_grid(cnt, mass, jx, jy, ke)
+    m = fl.size
+    return _pairwise_sum(fl.reshape(m), 0, m, 1), _pairwise_sum(kcg.reshape(m), 0, m, 1), f
+
+
+@njit(**JIT)
+def flow_modes(fx, fy, fr, cx, cy, shell, wgt, modes, norm, n, rows):
+    """The ``flow`` probe's spectra and the power sums of its vortex correlation, from the Fourier modes
+    ``fx, fy, fr`` of the 2D transforms and ``rows``, the transforms along the last axis of ``u_y, w``
+    and ``u_x^T, w^T`` ((4, nb, nb // 2 + 1)), with the operations of the numpy code they replace:
+
+    * the shell sums of :func:`flow_spectra` (``len(modes) + 1`` shells, the last one the modes left
+      out), then ``norm * (sums[0] / modes)``, ``norm * (sums[1] / modes)`` and ``(sums[2] / modes) /
+      n`` for the shells of ``modes``;
+    * ``p`` (4, nb // 2 + 1): ``np.sum(|rows[0:2]|^2, axis=1)`` (the rows one after the other, as numpy
+      reduces a non-contiguous axis) and ``np.sum(|rows[2:4]|^2 transposed, axis=2)`` (numpy's
+      pairwise sum of each contiguous row), the ``|z|^2`` as ``z.real ** 2 + z.imag ** 2``.
+
+    Returns ``(transverse, longitudinal, structure_factor, p)``."""
+    smax = modes.shape[0]
+    sums = flow_spectra(fx, fy, fr, cx, cy, shell, wgt, smax + 1)
+    tr = np.empty(smax)
+    lo = np.empty(smax)
+    sf = np.empty(smax)
+    nf = np.float64(n)
+    for s in range(smax):
+        tr[s] = norm * (sums[0, s] / modes[s])
+        lo[s] = norm * (sums[1, s] / modes[s])
+        sf[s] = (sums[2, s] / modes[s]) / nf
+    _, nr, nk = rows.shape
+    p = np.empty((4, nk))
+    for i in range(2):  # along x: the rows one after the other
+        for k in range(nk):
+            z = rows[i, 0, k]
+            p[i, k] = z.real * z.real + z.imag * z.imag
+        for j in range(1, nr):
+            for k in range(nk):
+                z = rows[i, j, k]
+                p[i, k] += z.real * z.real + z.imag * z.imag
+    col = np.empty(nr)
+    for i in range(2, 4):  # along y: each column's pairwise sum
+        for k in range(nk):
+            for j in range(nr):
+                z = rows[i, j, k]
+                col[j] = z.real * z.real + z.imag * z.imag
+            p[i, k] = _pairwise_sum(col, 0, nr, 1)
+    return tr, lo, sf, p
+
+
+@njit(**JIT)
+def first_zero(c4, b_over_d):
+    """The ``flow`` probe's vortex length from the inverse transforms ``c4`` (4, nb) of the power sums
+    (``c_uy, c_w_x, c_ux, c_w_y``): with ``c = (c_uy + c_ux) / (c_w_x + c_w_y)`` over the distances
+    ``0 .. nb // 2``, the first ``r >= 1`` with ``c[r] <= 0`` linearly interpolated, ``r0 = r - 1 +
+    c[r - 1] / (c[r - 1] - c[r])``, times ``b_over_d`` (``(b, d)``: ``r0 * b / d``); NaN if none."""
+    half = c4.shape[1] // 2 + 1
+    prev = (c4[0, 0] + c4[2, 0]) / (c4[1, 0] + c4[3, 0])
+    for r in range(1, half):
+        c = (c4[0, r] + c4[2, r]) / (c4[1, r] + c4[3, r])
+        if c <= 0.0:
+            r0 = r - 1 + prev / (prev - c)
+            return r0 * b_over_d[0] / b_over_d[1]
+        prev = c
+    return np.nan
