@@ -5,6 +5,8 @@ kinetic energy in rank order (2D and 3D, rows re-sorted or not), the collision c
 int32 wrap-around, the collision-count histogram, and the flow probe's values from its box fields.
 """
 
+import math
+
 import numpy as np
 import pytest
 from test_probe_cost import _flow_fourier_reference, bits
@@ -227,3 +229,44 @@ def test_pairwise_sum_is_numpys_sum():
         b = np.ascontiguousarray(rng.normal(size=(n, 3)))  # a strided column
         assert bits(_pairwise_sum(b.ravel(), 1, n, 3)) == bits(np.sum(b[:, 1])), n
     assert bits(_pairwise_sum(np.array([-0.0, -0.0]), 0, 2, 1)) == bits(np.sum(np.array([-0.0, -0.0])))
+
+
+def _python_velocity_moments(v, m, dc, nbin):
+    """The velocity probe's kernel as it was (three passes, each sum in particle order), in Python."""
+    sx = sy = sm = 0.0
+    for i in range(len(m)):
+        sx += m[i] * v[i, 0]
+        sy += m[i] * v[i, 1]
+        sm += m[i]
+    ux, uy = sx / sm, sy / sm
+    total = 0.0
+    for i in range(len(m)):
+        wx, wy = v[i, 0] - ux, v[i, 1] - uy
+        total += m[i] * (wx * wx + wy * wy)
+    scale = len(m) / total
+    s2 = s3 = 0.0
+    hist, over = [0] * nbin, 0
+    for i in range(len(m)):
+        wx, wy = v[i, 0] - ux, v[i, 1] - uy
+        x = m[i] * (wx * wx + wy * wy) * scale
+        s2 += x * x
+        s3 += x * x * x
+        b = int(math.sqrt(x) * (1.0 / dc))
+        if b < nbin:
+            hist[b] += 1
+        else:
+            over += 1
+    return s2 / len(m), s3 / len(m), over, hist
+
+
+def test_velocity_kernel_is_the_three_pass_sums():
+    rng = np.random.default_rng(16)
+    scene = Scene(900, packing_fraction=0.2, seed=5, diameters=rng.uniform(0.8, 1.2, 900))
+    (p,) = make_probes(["velocity"], scene, {"velocity": {"c_max": 3.0, "dc": 0.1}})
+    for _ in range(5):  # some speeds beyond c_max: the overflow
+        v = rng.normal(size=(900, 2)) * rng.uniform(0.5, 2.0, (900, 1)) + rng.normal(size=2)
+        hist = np.zeros(p._nbin, dtype=np.int64)
+        m2, m3, over = p._kernel(v, p._m, 1.0 / p.options["dc"], hist)
+        r2, r3, rover, rhist = _python_velocity_moments(v, p._m, p.options["dc"], p._nbin)
+        assert bits(m2) == bits(r2) and bits(m3) == bits(r3)
+        assert over == rover > 0 and hist.tolist() == rhist
