@@ -608,6 +608,13 @@ class SnapshotProbe(Probe):
         counts = data.collision_counts()
         t = float(sim.t)
         tol = 1.0 + 1e-9
+        if self._next is None:
+            self._next = self._thresholds()
+        if tau * tol < self._next:  # no snapshot due and no window to open (the tests below, all False)
+            self._memory.advance(sim, counts)
+            self._prev_tau = tau
+            return {}
+        self._next = None  # the state changes below: the thresholds again at the next sample
         pending = np.isnan(self._tau)
         due = pending & (self._requested <= tau * tol)
         if np.any(due):
@@ -635,6 +642,16 @@ class SnapshotProbe(Probe):
         return {}
 
     _prev_tau = 0.0
+    _next = None  # the least value of tau * tol at which a snapshot is due or a window opens
+
+    def _thresholds(self) -> float:
+        """The least of the values that ``tau * tol`` is compared with in :meth:`_sample`: the
+        requested taus of pending snapshots and ``window * tau_s`` of those whose window has not
+        opened (inf if none): below it, a sample only moves the memory on."""
+        pending = np.isnan(self._tau)
+        due = self._requested[pending]
+        start = (self.options["window"] * self._requested)[pending & np.isnan(self._start_t)]
+        return float(min(due.min(initial=math.inf), start.min(initial=math.inf)))
 
     _STATE = ("start_counts", "start_t", "start_tau", "tau", "window_tau", "x", "y", "rate")
 
@@ -644,6 +661,7 @@ class SnapshotProbe(Probe):
         return out
 
     def set_state(self, state):
+        self._next = None
         self._memory.set_state(state, self.name)
         self._prev_tau = float(np.asarray(state["prev_tau"]).ravel()[0])
         for key in self._STATE:

@@ -270,3 +270,27 @@ def test_velocity_kernel_is_the_three_pass_sums():
         r2, r3, rover, rhist = _python_velocity_moments(v, p._m, p.options["dc"], p._nbin)
         assert bits(m2) == bits(r2) and bits(m3) == bits(r3)
         assert over == rover > 0 and hist.tolist() == rhist
+
+
+def test_snapshot_probe_between_snapshots_only_moves_its_memory_on():
+    scene = Scene(400, packing_fraction=0.2, restitution=0.8, tc=1e-5, seed=6)
+    sim = Simulation(scene, bookkeeping={"counts"})
+    opts = {"snapshot": {"taus": [0.3, 1.0, 2.5], "window": 0.5}}
+    (fast,) = make_probes(["snapshot"], scene, opts)
+    (slow,) = make_probes(["snapshot"], scene, opts)
+    slow._thresholds = lambda: -math.inf  # every sample through the full tests
+    # taus on the thresholds (0.15 = 0.5 * 0.3 opens a window; 1.0 and 2.5 are due), and between
+    for k, tau in enumerate([0.0, 0.1, 0.15, 0.2, 0.3, 0.5, 0.9999999999, 1.0, 1.2, 1.25, 2.0, 2.5, 3.0]):
+        if k:
+            sim.advance_to(float(scene.t_of(tau)))
+        fast.sample(sim, k, tau)
+        slow.sample(sim, k, tau)
+        if k == 6:  # a restart in between
+            (again,) = make_probes(["snapshot"], scene, opts)
+            again.set_state(fast.get_state())
+            fast = again
+        a, b = fast.get_state(), slow.get_state()
+        assert a.keys() == b.keys()
+        for key in a:
+            assert np.array_equal(bits(a[key]), bits(b[key]), equal_nan=True), (tau, key)
+    assert np.all(np.isfinite(fast.get_state()["tau"]))
