@@ -144,7 +144,7 @@ class SampleCache:
     def get(self, probe, sim) -> SampleData:
         d = self.data
         if probe is self.leader or d is None or d.sim is not sim or d.key != _state_key(sim):
-            d = self.data = SampleData(sim, self.wants)
+            d = self.data = SampleData(sim, self.wants or None)
         return d
 
 
