@@ -90,8 +90,19 @@ class _Snapshots:
             k: np.full((requested.size, *shape), fill, dtype=dt) for k, (shape, dt, fill) in fields.items()
         }
 
+    _NONE = np.empty(0, dtype=np.int64)
+    _next = None  # the least requested tau of the pending snapshots (inf: none), since the last change
+
     def due(self, tau: float) -> np.ndarray:
-        return np.flatnonzero(np.isnan(self.tau) & (self.requested <= tau * (1.0 + 1e-9)))
+        """The indices of the snapshots due at ``tau`` (the caller then sets their ``tau``)."""
+        t = tau * (1.0 + 1e-9)
+        if self._next is None:
+            pending = self.requested[np.isnan(self.tau)]
+            self._next = float(pending.min(initial=math.inf))
+        if t < self._next:  # none pending at or below t: the test below would find none
+            return self._NONE
+        self._next = None  # the caller changes tau
+        return np.flatnonzero(np.isnan(self.tau) & (self.requested <= t))
 
     def get_state(self) -> dict[str, np.ndarray]:
         return {
@@ -100,6 +111,7 @@ class _Snapshots:
         }
 
     def set_state(self, state: Mapping[str, np.ndarray], name: str) -> None:
+        self._next = None
         for key, cur in (("tau", self.tau), *self.fields.items()):
             new = np.asarray(state[f"snapshot_{key}"], dtype=cur.dtype)
             if new.shape != cur.shape:

@@ -294,3 +294,22 @@ def test_snapshot_probe_between_snapshots_only_moves_its_memory_on():
         for key in a:
             assert np.array_equal(bits(a[key]), bits(b[key]), equal_nan=True), (tau, key)
     assert np.all(np.isfinite(fast.get_state()["tau"]))
+
+
+def test_field_snapshots_due_are_the_numpy_test_at_every_sample():
+    from solver.probes_structure import _Snapshots
+
+    req = np.array([0.3, 1.0, 1.0, 2.5])
+    snap = _Snapshots(req, {"a": ((2,), np.dtype("float64"), np.nan)})
+    taus = [0.0, 0.1, 0.2999999999, 0.3, 0.5, 0.9999999999, 1.0, 1.2, 2.0, 2.5, 3.0]
+    for k, tau in enumerate(taus):
+        ref = np.flatnonzero(np.isnan(snap.tau) & (req <= tau * (1.0 + 1e-9)))
+        got = snap.due(tau)
+        assert got.tolist() == ref.tolist(), tau
+        for i in got:
+            snap.tau[i] = tau
+        if k == 4:  # restored from a state in between
+            state = snap.get_state()
+            snap = _Snapshots(req, {"a": ((2,), np.dtype("float64"), np.nan)})
+            snap.set_state(state, "x")
+    assert np.all(np.isfinite(snap.tau))
