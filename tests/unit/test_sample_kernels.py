@@ -5,6 +5,8 @@ kinetic energy in rank order (2D and 3D, rows re-sorted or not), the collision c
 int32 wrap-around, the collision-count histogram, and the flow probe's values from its box fields.
 """
 
+import math
+
 import numpy as np
 import pytest
 from test_probe_cost import _flow_fourier_reference, bits
@@ -158,3 +160,156 @@ def test_crystalline_count_is_numpys():
     nnb = rng.integers(0, 8, 5000)
     for thr, mn in ((0.7, 5), (0.0, 0), (0.95, 6)):
         assert count_crystalline(a, nnb, thr, mn) == np.count_nonzero((a > thr) & (nnb >= mn))
+
+
+def _numpy_reads(sim):
+    """The reads of a sample as numpy made them before the gather kernels: positions ``P[:, X:Y+1] %
+    L`` and velocities scattered by id, the energy of :func:`_numpy_kinetic_energy`, the counts."""
+    pos = np.empty((sim.P.shape[0], 2))
+    pos[sim.ids] = sim.P[:, E.X : E.Y + 1] % sim.L
+    vel = np.empty_like(pos)
+    vel[sim.ids] = sim.P[:, E.VX : E.VY + 1]
+    cnt = np.empty(sim.P.shape[0], dtype=np.int64)
+    cnt[sim.ids] = (sim.I[:, E.CC] - sim.ccount0).astype(np.uint32).astype(np.int64)
+    return pos, vel, _numpy_kinetic_energy(sim) / sim.K0, cnt
+
+
+def test_reads_in_one_pass_are_the_bits_of_the_numpy_reads():
+    from solver.probe_base import READS, SampleData
+
+    rng = np.random.default_rng(14)
+    scene = Scene(700, packing_fraction=0.2, restitution=0.8, seed=3, diameters=rng.uniform(0.8, 1.2, 700))
+    sim = Simulation(scene, bookkeeping={"counts"})
+    sim.advance_collisions(3000)
+    sim._resort_rows()  # rows in another order than their ranks and ids
+    assert sim._ranked
+    sim.I[:3, E.CC] = np.iinfo(np.int32).min  # counters across the wrap-around
+    sim.ccount0[:3] = np.iinfo(np.int32).max
+    for edge in (False, True):
+        if edge:  # coordinates on and beyond the box edges (each folded as np.mod folds it)
+            sim.P[:4, E.X] = [0.0, -0.0, sim.L, -1e-300]
+        pos, vel, energy, cnt = _numpy_reads(sim)
+        for wants in ([], ["positions"], ["energy", "counts"], list(READS)):
+            d = SampleData(sim, frozenset(wants))
+            assert np.array_equal(bits(d.positions()), bits(pos))
+            assert np.array_equal(bits(d.velocities()), bits(vel))
+            assert bits(d.energy()) == bits(energy)
+            assert np.array_equal(d.collision_counts(), cnt)
+            x = d.wrapped_positions(sim.L)
+            assert (x is d.positions()) == (not edge)  # inside [0, L): wrapped's own test
+            assert np.all((x >= 0) & (x < sim.L))
+    sim.P[:4, E.X] = 0.5 * sim.L
+
+
+def test_a_probe_list_reads_its_sample_in_one_pass(monkeypatch):
+    scene = Scene(500, packing_fraction=0.2, restitution=0.8, seed=1)
+    sim = Simulation(scene, bookkeeping={"counts"})
+    sim.advance_collisions(2000)
+    calls = []
+    reads = Simulation.sample_reads
+    monkeypatch.setattr(Simulation, "sample_reads", lambda s, *a: calls.append(a) or reads(s, *a))
+    names = ["energy", "collision_counts", "snapshot", "velocity", "flow", "order"]
+    a = make_probes(names, scene)
+    got = [p.sample(sim, 0, 1.0) for p in a]
+    assert calls == [(True, True, True, True)]
+    alone = [make_probes([n], scene)[0].sample(sim, 0, 1.0) for n in names]
+    for ra, rb in zip(got, alone):
+        assert ra.keys() == rb.keys()
+        for key in ra:
+            assert np.array_equal(bits(np.asarray(ra[key])), bits(np.asarray(rb[key]))), key
+
+
+def test_pairwise_sum_is_numpys_sum():
+    from solver.sample_kernels import _pairwise_sum
+
+    rng = np.random.default_rng(15)
+    for n in [*range(0, 140), 255, 256, 257, 1000, 1936, 10000]:
+        a = rng.normal(size=n) * 10.0 ** rng.uniform(-6, 6, n)
+        assert bits(_pairwise_sum(a, 0, n, 1)) == bits(np.sum(a)), n
+        b = np.ascontiguousarray(rng.normal(size=(n, 3)))  # a strided column
+        assert bits(_pairwise_sum(b.ravel(), 1, n, 3)) == bits(np.sum(b[:, 1])), n
+    assert bits(_pairwise_sum(np.array([-0.0, -0.0]), 0, 2, 1)) == bits(np.sum(np.array([-0.0, -0.0])))
+
+
+def _python_velocity_moments(v, m, dc, nbin):
+    """The velocity probe's kernel as it was (three passes, each sum in particle order), in Python."""
+    sx = sy = sm = 0.0
+    for i in range(len(m)):
+        sx += m[i] * v[i, 0]
+        sy += m[i] * v[i, 1]
+        sm += m[i]
+    ux, uy = sx / sm, sy / sm
+    total = 0.0
+    for i in range(len(m)):
+        wx, wy = v[i, 0] - ux, v[i, 1] - uy
+        total += m[i] * (wx * wx + wy * wy)
+    scale = len(m) / total
+    s2 = s3 = 0.0
+    hist, over = [0] * nbin, 0
+    for i in range(len(m)):
+        wx, wy = v[i, 0] - ux, v[i, 1] - uy
+        x = m[i] * (wx * wx + wy * wy) * scale
+        s2 += x * x
+        s3 += x * x * x
+        b = int(math.sqrt(x) * (1.0 / dc))
+        if b < nbin:
+            hist[b] += 1
+        else:
+            over += 1
+    return s2 / len(m), s3 / len(m), over, hist
+
+
+def test_velocity_kernel_is_the_three_pass_sums():
+    rng = np.random.default_rng(16)
+    scene = Scene(900, packing_fraction=0.2, seed=5, diameters=rng.uniform(0.8, 1.2, 900))
+    (p,) = make_probes(["velocity"], scene, {"velocity": {"c_max": 3.0, "dc": 0.1}})
+    for _ in range(5):  # some speeds beyond c_max: the overflow
+        v = rng.normal(size=(900, 2)) * rng.uniform(0.5, 2.0, (900, 1)) + rng.normal(size=2)
+        hist = np.zeros(p._nbin, dtype=np.int64)
+        m2, m3, over = p._kernel(v, p._m, 1.0 / p.options["dc"], hist)
+        r2, r3, rover, rhist = _python_velocity_moments(v, p._m, p.options["dc"], p._nbin)
+        assert bits(m2) == bits(r2) and bits(m3) == bits(r3)
+        assert over == rover > 0 and hist.tolist() == rhist
+
+
+def test_snapshot_probe_between_snapshots_only_moves_its_memory_on():
+    scene = Scene(400, packing_fraction=0.2, restitution=0.8, tc=1e-5, seed=6)
+    sim = Simulation(scene, bookkeeping={"counts"})
+    opts = {"snapshot": {"taus": [0.3, 1.0, 2.5], "window": 0.5}}
+    (fast,) = make_probes(["snapshot"], scene, opts)
+    (slow,) = make_probes(["snapshot"], scene, opts)
+    slow._thresholds = lambda: -math.inf  # every sample through the full tests
+    # taus on the thresholds (0.15 = 0.5 * 0.3 opens a window; 1.0 and 2.5 are due), and between
+    for k, tau in enumerate([0.0, 0.1, 0.15, 0.2, 0.3, 0.5, 0.9999999999, 1.0, 1.2, 1.25, 2.0, 2.5, 3.0]):
+        if k:
+            sim.advance_to(float(scene.t_of(tau)))
+        fast.sample(sim, k, tau)
+        slow.sample(sim, k, tau)
+        if k == 6:  # a restart in between
+            (again,) = make_probes(["snapshot"], scene, opts)
+            again.set_state(fast.get_state())
+            fast = again
+        a, b = fast.get_state(), slow.get_state()
+        assert a.keys() == b.keys()
+        for key in a:
+            assert np.array_equal(bits(a[key]), bits(b[key]), equal_nan=True), (tau, key)
+    assert np.all(np.isfinite(fast.get_state()["tau"]))
+
+
+def test_field_snapshots_due_are_the_numpy_test_at_every_sample():
+    from solver.probes_structure import _Snapshots
+
+    req = np.array([0.3, 1.0, 1.0, 2.5])
+    snap = _Snapshots(req, {"a": ((2,), np.dtype("float64"), np.nan)})
+    taus = [0.0, 0.1, 0.2999999999, 0.3, 0.5, 0.9999999999, 1.0, 1.2, 2.0, 2.5, 3.0]
+    for k, tau in enumerate(taus):
+        ref = np.flatnonzero(np.isnan(snap.tau) & (req <= tau * (1.0 + 1e-9)))
+        got = snap.due(tau)
+        assert got.tolist() == ref.tolist(), tau
+        for i in got:
+            snap.tau[i] = tau
+        if k == 4:  # restored from a state in between
+            state = snap.get_state()
+            snap = _Snapshots(req, {"a": ((2,), np.dtype("float64"), np.nan)})
+            snap.set_state(state, "x")
+    assert np.all(np.isfinite(snap.tau))
