@@ -36,7 +36,10 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from llvmlite import ir
 from numba import njit
+from numba.core import types
+from numba.extending import intrinsic
 
 from solver.jitconf import JIT
 
@@ -458,6 +461,13 @@ def cluster_sizes(x, L, diam, S):
 #: against the half disc's 1.57 (fewer distances for nothing; measured in docs/benchmarks.md).
 RDF_SPLIT = 2
 
+#: The rdf alone (:func:`pair_counts`) has cells of ``edges[-1] / RDF_ALONE_SPLIT``: its distances
+#: are computed eight at a time (:func:`_r2_pack8`), so that fewer and longer row ranges (4.5
+#: r_max^2 of area per particle at k = 1 against 3.1 at k = 2) cost less than the distances they
+#: add; the bins (the same number at any k) are then most of the sweep (docs/performance-notes.md,
+#: session 11).
+RDF_ALONE_SPLIT = 1
+
 #: Unsigned zero and one for the indices of the rdf sweep's inner loops: numba indexes an array with a
 #: signed integer through a negative-index fix-up (a sign test, a mask and an add per access; the
 #: compiler cannot prove the compaction counters non-negative), with an unsigned one directly. The
@@ -474,16 +484,19 @@ def pair_counts(x, L, edges):
     ``L/2`` in magnitude is wrapped by ``L``), compared as ``r^2`` against ``edges^2`` like
     ``cKDTree.count_neighbors``. Needs ``edges[-1] < L / 2``.
 
-    Cells of side ``>= edges[-1] / RDF_SPLIT``; each particle meets the later particles of its own
-    row of cells up to ``RDF_SPLIT`` cells on, and the ``2 RDF_SPLIT + 1`` cells of each of the next
-    ``RDF_SPLIT`` rows, as contiguous ranges of the cell-sorted arrays (every cell pair once). Boxes
-    with fewer than ``2 RDF_SPLIT + 1`` such cells a side use the half stencil on cells of side
-    ``edges[-1]`` (:func:`_pair_counts_stencil`). The counts are integers: any visiting order gives
+    Cells of side ``>= edges[-1] / RDF_ALONE_SPLIT``; each particle meets the later particles of its
+    own row of cells up to ``RDF_ALONE_SPLIT`` cells on, and the ``2 RDF_ALONE_SPLIT + 1`` cells of
+    each of the next ``RDF_ALONE_SPLIT`` rows, as contiguous ranges of the cell-sorted arrays (every
+    cell pair once; :func:`_rdf_alone_sweep`, the squared distances eight at a time). Boxes with
+    fewer than ``2 RDF_ALONE_SPLIT + 1`` such cells a side take cells of ``edges[-1] / RDF_SPLIT``
+    (``2 RDF_SPLIT + 1`` a side), smaller ones the half stencil on cells of side ``edges[-1]``
+    (:func:`_pair_counts_stencil`). The counts are integers: any visiting order gives
     the same ones.
     """
-    k = RDF_SPLIT
-    if int(L / (edges[edges.shape[0] - 1] / k)) >= 2 * k + 1:
-        return _pair_counts_rows(x, L, edges, k)
+    r_max = edges[edges.shape[0] - 1]
+    for k in (RDF_ALONE_SPLIT, RDF_SPLIT):  # a box of 2.5 to 3 r_max: the finer cells
+        if int(L / (r_max / k)) >= 2 * k + 1:
+            return _pair_counts_rows(x, L, edges, k)
     return _pair_counts_stencil(x, L, edges)
 
 
@@ -514,7 +527,7 @@ def rdf_sweep_takes_clusters(n, L, r_max, d_max, S) -> bool:
 @njit(**JIT)
 def _pair_counts_rows(x, L, edges, k):
     """:func:`pair_counts` on cells of side ``>= edges[-1] / k`` with row ranges (needs ``nc >= 2k + 1``)."""
-    return _rdf_sweep(x, L, edges, k, np.empty(1), False, 0.0)[0]
+    return _rdf_alone_sweep(x, L, edges, k)
 
 
 #: The rdf sweep's table over r^2 has cells of the smallest spacing of the squared edges (so that a
@@ -810,6 +823,199 @@ def _rdf_sweep(x, L, edges, k, diam, poly, f):
     if not fuse:
         return counts, np.empty(0, dtype=np.int64)
     return counts, _root_sizes(parent)
+
+
+_F64X8 = ir.VectorType(ir.DoubleType(), 8)
+_I64X8 = ir.VectorType(ir.IntType(64), 8)
+_I1X8 = ir.VectorType(ir.IntType(1), 8)
+
+
+def _splat8(builder, value, vty):
+    """``value`` in the eight lanes of ``vty``."""
+    i32 = ir.IntType(32)
+    one = builder.insert_element(ir.Constant(vty, ir.Undefined), value, ir.Constant(i32, 0))
+    zeros = ir.Constant(ir.VectorType(i32, 8), [0] * 8)
+    return builder.shuffle_vector(one, ir.Constant(vty, ir.Undefined), zeros)
+
+
+def _declared(module, name, fnty):
+    return module.globals.get(name) or ir.Function(module, fnty, name)
+
+
+def _r2_pack8_codegen(n_disks):
+    def codegen(context, builder, signature, args):
+        xs, ys, b, nl = args[:4]
+        disks = args[4 : 4 + 2 * n_disks]
+        sx, sy, hi2, buf, m = args[4 + 2 * n_disks :]
+        arg = signature.args
+        xsa = context.make_array(arg[0])(context, builder, xs)
+        ysa = context.make_array(arg[1])(context, builder, ys)
+        bufa = context.make_array(arg[4 + 2 * n_disks + 3])(context, builder, buf)
+        vx = builder.load(builder.bitcast(builder.gep(xsa.data, [b]), _F64X8.as_pointer()), align=8)
+        vy = builder.load(builder.bitcast(builder.gep(ysa.data, [b]), _F64X8.as_pointer()), align=8)
+        lanes = builder.icmp_unsigned("<", ir.Constant(_I64X8, list(range(8))), _splat8(builder, nl, _I64X8))
+        vsx = _splat8(builder, sx, _F64X8)
+        vsy = _splat8(builder, sy, _F64X8)
+        vhi = _splat8(builder, hi2, _F64X8)
+        store = _declared(
+            builder.module,
+            "llvm.masked.compressstore.v8f64",
+            ir.FunctionType(ir.VoidType(), [_F64X8, ir.DoubleType().as_pointer(), _I1X8]),
+        )
+        i8 = ir.IntType(8)
+        popcount = _declared(builder.module, "llvm.ctpop.i8", ir.FunctionType(i8, [i8]))
+        for d in range(n_disks):
+            # the scalar sweep's operations lane by lane: dx = (x_b - x_a) + s_x, r^2 = dx dx + dy dy
+            dx = builder.fadd(builder.fsub(vx, _splat8(builder, disks[2 * d], _F64X8)), vsx)
+            dy = builder.fadd(builder.fsub(vy, _splat8(builder, disks[2 * d + 1], _F64X8)), vsy)
+            r2 = builder.fadd(builder.fmul(dx, dx), builder.fmul(dy, dy))
+            keep = builder.and_(builder.fcmp_ordered("<=", r2, vhi), lanes)
+            builder.call(store, [r2, builder.gep(bufa.data, [m]), keep])
+            m = builder.add(m, builder.zext(builder.call(popcount, [builder.bitcast(keep, i8)]), m.type))
+        return m
+
+    return codegen
+
+
+@intrinsic
+def _r2_pack8(typingctx, xs, ys, b, nl, xa, ya, sx, sy, hi2, buf, m):
+    """The squared distances ``r^2 <= hi2`` from ``(xa, ya)`` to the partners ``b .. b + min(nl, 8) - 1``
+    (``dx = (xs[b] - xa) + sx``, ``dy = (ys[b] - ya) + sy``, ``r^2 = dx dx + dy dy``, the operations and
+    bits of the scalar loop, eight lanes at a time) packed into ``buf`` from ``m`` on; returns the new
+    ``m`` (uint64). Reads ``xs, ys`` up to ``b + 7`` whatever ``nl`` (the arrays carry 8 spare
+    entries) and may write ``buf`` up to ``m + 7``. ``llvm.masked.compressstore``: ``vcompresspd``
+    with AVX-512, a scalar expansion elsewhere."""
+    return types.uint64(xs, ys, b, nl, xa, ya, sx, sy, hi2, buf, m), _r2_pack8_codegen(1)
+
+
+@intrinsic
+def _r2_pack8x2(typingctx, xs, ys, b, nl, xa, ya, xa2, ya2, sx, sy, hi2, buf, m):
+    """:func:`_r2_pack8` for two particles against the same partners (one load of each eight)."""
+    return types.uint64(xs, ys, b, nl, xa, ya, xa2, ya2, sx, sy, hi2, buf, m), _r2_pack8_codegen(2)
+
+
+@njit(**JIT)
+def _rdf_alone_sweep(x, L, edges, k):
+    """:func:`_pair_counts_rows`: the row ranges, images and bins of :func:`_rdf_sweep` without the
+    clusters, the squared distances of each range eight partners at a time (:func:`_r2_pack8x2`,
+    :func:`_r2_pack8`: the scalar loop's operations lane by lane, so the same r^2 and the same
+    ``r^2 <= edges[-1]^2`` test), the kept ones packed, then binned one by one from the table over
+    r^2 as there. The particles of a cell go two at a time through the same ranges."""
+    n = x.shape[0]
+    nb = edges.shape[0] - 1
+    e2 = edges * edges
+    hi2 = e2[nb]
+    nc, start, order = cell_list(x, L, edges[nb] / k)
+    xs = np.zeros(n + 8)  # 8 spare entries: the last eight-lane load of a range may pass n
+    ys = np.zeros(n + 8)
+    for a in range(n):
+        xs[a] = x[order[a], 0]
+        ys[a] = x[order[a], 1]
+    buf = np.empty(2 * n + 16)
+    ext = np.empty(nb + 3)
+    ext[0] = -np.inf
+    ext[1 : nb + 2] = e2
+    ext[nb + 2] = np.inf
+    slots = np.zeros(nb + 2, dtype=np.int64)
+    tab, inv_h, exact = _r2_slot_table(ext, hi2)
+    rlo = np.empty(2 * k + 2, dtype=np.int64)
+    rhi = np.empty(2 * k + 2, dtype=np.int64)
+    rsx = np.empty(2 * k + 2)
+    rsy = np.empty(2 * k + 2)
+    for cy in range(nc):
+        row = cy * nc
+        for cx in range(nc):
+            c = row + cx
+            nr = 0
+            # the ranges and images of _rdf_sweep
+            if cx + k < nc:
+                own_end = start[row + cx + k + 1]
+            else:
+                own_end = start[row + nc]
+                rlo[nr] = start[row]
+                rhi[nr] = start[row + cx + k - nc + 1]
+                rsx[nr] = L
+                rsy[nr] = 0.0
+                nr += 1
+            for dy in range(1, k + 1):
+                ny = cy + dy
+                sy = 0.0
+                if ny >= nc:
+                    ny -= nc
+                    sy = L
+                r0 = ny * nc
+                lo = cx - k
+                hi = cx + k
+                if lo < 0:
+                    rlo[nr] = start[r0 + lo + nc]
+                    rhi[nr] = start[r0 + nc]
+                    rsx[nr] = -L
+                    rsy[nr] = sy
+                    nr += 1
+                    lo = 0
+                if hi >= nc:
+                    rlo[nr] = start[r0]
+                    rhi[nr] = start[r0 + hi - nc + 1]
+                    rsx[nr] = L
+                    rsy[nr] = sy
+                    nr += 1
+                    hi = nc - 1
+                rlo[nr] = start[r0 + lo]
+                rhi[nr] = start[r0 + hi + 1]
+                rsx[nr] = 0.0
+                rsy[nr] = sy
+                nr += 1
+            a = start[c]
+            a_end = start[c + 1]
+            while a < a_end:
+                two = a + 1 < a_end
+                a2 = a + 1
+                xa = xs[a]
+                ya = ys[a]
+                m = U0
+                if two:
+                    xa2 = xs[a2]
+                    ya2 = ys[a2]
+                    dx = (xa2 - xa) + 0.0  # the pair (a, a2): the own range's image (0, 0)
+                    dy = (ya2 - ya) + 0.0
+                    r2 = dx * dx + dy * dy
+                    buf[m] = r2
+                    m += U1 if r2 <= hi2 else U0
+                for q in range(-1, nr):
+                    if q < 0:
+                        b0 = a + 2 if two else a + 1
+                        b1 = own_end
+                        sx = sy = 0.0
+                    else:
+                        b0 = rlo[q]
+                        b1 = rhi[q]
+                        sx = rsx[q]
+                        sy = rsy[q]
+                    b = np.uint64(b0)
+                    bend = np.uint64(b1) if b1 > b0 else b
+                    if two:
+                        while b < bend:
+                            m = _r2_pack8x2(xs, ys, b, bend - b, xa, ya, xa2, ya2, sx, sy, hi2, buf, m)
+                            b += np.uint64(8)
+                    else:
+                        while b < bend:
+                            m = _r2_pack8(xs, ys, b, bend - b, xa, ya, sx, sy, hi2, buf, m)
+                            b += np.uint64(8)
+                for j in range(m):  # the bins of _rdf_sweep
+                    r2 = buf[j]
+                    s = tab[np.uint64(r2 * inv_h)]
+                    s += U1 if ext[s + U1] < r2 else U0
+                    if not exact:
+                        while ext[s] >= r2:
+                            s -= U1
+                        while ext[s + U1] < r2:
+                            s += U1
+                    slots[s] += 1
+                a += 2 if two else 1
+    counts = np.zeros(nb, dtype=np.int64)
+    for b in range(nb):
+        counts[b] = slots[b + 1]
+    return counts
 
 
 @njit(**JIT)
