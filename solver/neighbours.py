@@ -894,13 +894,37 @@ def _r2_pack8x2(typingctx, xs, ys, b, nl, xa, ya, xa2, ya2, sx, sy, hi2, buf, m)
     return types.uint64(xs, ys, b, nl, xa, ya, xa2, ya2, sx, sy, hi2, buf, m), _r2_pack8_codegen(2)
 
 
+#: The rdf alone bins its squared distances in batches of about this many (:func:`_rdf_alone_sweep`):
+#: fewer ends of the bin loop than one batch per pair of particles (0.9x; docs/performance-notes.md,
+#: session 11).
+RDF_BIN_BATCH = 4096
+
+
+@njit(inline="always", **JIT)
+def _bin_r2(buf, m, tab, inv_h, ext, exact, slots):
+    """Adds the slots of ``buf[:m]`` (squared distances ``0 <= r^2 <= hi2``) to ``slots``: the table's
+    guess (:func:`_r2_slot_table`) and the comparisons with the squared edges ``ext`` of
+    :func:`_rdf_sweep` (slot s holds ``ext[s] < r^2 <= ext[s + 1]``)."""
+    for j in range(m):
+        r2 = buf[j]
+        s = tab[np.uint64(r2 * inv_h)]
+        s += U1 if ext[s + U1] < r2 else U0  # at most one edge in a table cell: done
+        if not exact:
+            while ext[s] >= r2:
+                s -= U1
+            while ext[s + U1] < r2:
+                s += U1
+        slots[s] += 1
+
+
 @njit(**JIT)
 def _rdf_alone_sweep(x, L, edges, k):
     """:func:`_pair_counts_rows`: the row ranges, images and bins of :func:`_rdf_sweep` without the
     clusters, the squared distances of each range eight partners at a time (:func:`_r2_pack8x2`,
     :func:`_r2_pack8`: the scalar loop's operations lane by lane, so the same r^2 and the same
-    ``r^2 <= edges[-1]^2`` test), the kept ones packed, then binned one by one from the table over
-    r^2 as there. The particles of a cell go two at a time through the same ranges."""
+    ``r^2 <= edges[-1]^2`` test), the kept ones packed into a buffer that is binned
+    (:func:`_bin_r2`, the table over r^2 as there) once it holds ``RDF_BIN_BATCH`` of them. The
+    particles of a cell go two at a time through the same ranges."""
     n = x.shape[0]
     nb = edges.shape[0] - 1
     e2 = edges * edges
@@ -911,7 +935,9 @@ def _rdf_alone_sweep(x, L, edges, k):
     for a in range(n):
         xs[a] = x[order[a], 0]
         ys[a] = x[order[a], 1]
-    buf = np.empty(2 * n + 16)
+    batch = np.uint64(RDF_BIN_BATCH)
+    buf = np.empty(RDF_BIN_BATCH + 2 * n + 16)  # a batch and the distances of one more pair
+    m = U0
     ext = np.empty(nb + 3)
     ext[0] = -np.inf
     ext[1 : nb + 2] = e2
@@ -968,11 +994,13 @@ def _rdf_alone_sweep(x, L, edges, k):
             a = start[c]
             a_end = start[c + 1]
             while a < a_end:
+                if m >= batch:
+                    _bin_r2(buf, m, tab, inv_h, ext, exact, slots)
+                    m = U0
                 two = a + 1 < a_end
                 a2 = a + 1
                 xa = xs[a]
                 ya = ys[a]
-                m = U0
                 if two:
                     xa2 = xs[a2]
                     ya2 = ys[a2]
@@ -1001,17 +1029,8 @@ def _rdf_alone_sweep(x, L, edges, k):
                         while b < bend:
                             m = _r2_pack8(xs, ys, b, bend - b, xa, ya, sx, sy, hi2, buf, m)
                             b += np.uint64(8)
-                for j in range(m):  # the bins of _rdf_sweep
-                    r2 = buf[j]
-                    s = tab[np.uint64(r2 * inv_h)]
-                    s += U1 if ext[s + U1] < r2 else U0
-                    if not exact:
-                        while ext[s] >= r2:
-                            s -= U1
-                        while ext[s + U1] < r2:
-                            s += U1
-                    slots[s] += 1
                 a += 2 if two else 1
+    _bin_r2(buf, m, tab, inv_h, ext, exact, slots)
     counts = np.zeros(nb, dtype=np.int64)
     for b in range(nb):
         counts[b] = slots[b + 1]

@@ -144,6 +144,54 @@ def test_rdf_bins_from_the_r2_table_are_scipys(edges):
         assert np.array_equal(s + (ext[s + 1] < r2), want)
 
 
+def test_rdf_alone_sweep_eight_at_a_time_gives_the_scalar_sweeps_counts(cooled):
+    """The rdf alone (``_rdf_alone_sweep``: the squared distances eight partners at a time, packed,
+    binned in batches) counts what the scalar sweep (``_rdf_sweep`` without clusters) and scipy
+    count: a cooled state, dense blobs (cells of 20-100 disks, ranges far longer than 8, batches
+    flushed mid-cell), a lattice with distances on the edges and on the cell edges, disks on the
+    cell edges and across the corners (wrap-around), boxes of 3, 4 and 5 cells a side (the k = 2
+    cells of a box of 2.5-3 r_max as well), a few disks (ranges shorter than 8, the last eight
+    read from the spare entries), and uneven edges (the table's correction loops)."""
+    scene, sim = cooled
+    d, L = scene.mean_diameter, scene.box_length
+    grid = d * (0.5 + 0.02 * np.arange(226))
+    rng = np.random.default_rng(11)
+    blobs = rng.uniform(0, L, (5, 2))[rng.integers(0, 5, 2500)] + rng.normal(scale=1.5 * d, size=(2500, 2))
+    w = 5.0  # cells of r_max = 5 in a box of 30 (6 a side at k = 1)
+    on_edges = np.concatenate(
+        [
+            rng.integers(0, 6, (300, 2)) * w,  # on cell corners: coincident disks too
+            np.column_stack([rng.integers(0, 6, 300) * w, rng.uniform(0, 30.0, 300)]),
+            rng.uniform(0, 30.0, (300, 2)),
+            [(0.0, 0.0), (30.0 - 1e-9, 0.0), (0.0, 30.0 - 1e-9), (30.0 - 1e-9, 30.0 - 1e-9)],
+        ]
+    )
+    lattice = np.stack(np.meshgrid(np.arange(30.0), np.arange(30.0)), -1).reshape(-1, 2)
+    cases = [
+        (sim.positions, L, grid),
+        (nb.wrapped(blobs, L), L, grid),
+        (lattice, 30.0, np.arange(0.5, 5.01, 0.25)),  # r = 1, sqrt 2, 2, ... on edges; cells of 5
+        (lattice * (5.0 / 3.0), 50.0, np.linspace(0.5, 5.0, 91)),  # disks on the cell edges
+        (on_edges, 30.0, np.linspace(0.2, 5.0, 49)),
+        (on_edges, 30.0, np.geomspace(0.05, 5.0, 40)),  # uneven: two edges in a table cell
+        (rng.uniform(0, 15.0, (400, 2)), 15.0, np.linspace(0.3, 5.0, 30)),  # 3 cells a side
+        (rng.uniform(0, 21.0, (500, 2)), 21.0, np.linspace(0.3, 5.0, 30)),  # 4
+        (rng.uniform(0, 13.5, (300, 2)), 13.5, np.linspace(0.3, 5.0, 30)),  # 2.7 r_max: k = 2
+    ]
+    for n in (1, 2, 3, 5, 9, 17):  # few disks: ranges of 1 to 16, odd cells
+        cases.append((rng.uniform(0, 16.0, (n, 2)), 16.0, np.linspace(0.1, 5.0, 25)))
+    for x, box, edges in cases:
+        x = np.ascontiguousarray(x, dtype=np.float64)
+        want = nb.ckdtree_pair_counts(x, box, edges)
+        assert np.array_equal(nb.pair_counts(x, box, edges), want)
+        for k in (1, 2):
+            if int(box / (edges[-1] / k)) >= 2 * k + 1:
+                scalar = nb._rdf_sweep(x, box, edges, k, np.empty(1), False, 0.0)[0]
+                assert np.array_equal(scalar, want)
+                assert np.array_equal(nb._rdf_alone_sweep(x, box, edges, k), want)
+    assert nb.pair_counts(np.ascontiguousarray(blobs % L), L, grid).sum() > 2 * nb.RDF_BIN_BATCH
+
+
 @pytest.mark.parametrize("poly", [False, True])
 def test_fused_cluster_sweep_finds_the_pair_list_clusters(cooled, poly):
     scene, sim = cooled
