@@ -901,14 +901,16 @@ RDF_BIN_BATCH = 4096
 
 
 @njit(inline="always", **JIT)
-def _bin_r2(buf, m, tab, inv_h, ext, exact, slots):
-    """Adds the slots of ``buf[:m]`` (squared distances ``0 <= r^2 <= hi2``) to ``slots``: the table's
-    guess (:func:`_r2_slot_table`) and the comparisons with the squared edges ``ext`` of
-    :func:`_rdf_sweep` (slot s holds ``ext[s] < r^2 <= ext[s + 1]``)."""
+def _bin_r2(buf, m, tab, tedge, inv_h, ext, exact, slots):
+    """Adds the slots of ``buf[:m]`` (squared distances ``0 <= r^2 <= hi2``) to ``slots`` (slot s holds
+    ``ext[s] < r^2 <= ext[s + 1]``): the table's guess ``tab[t]`` (:func:`_r2_slot_table`), one step
+    past the edge ``tedge[t] = ext[tab[t] + 1]`` (loaded beside the guess, not after it), then, where
+    the table is not ``exact``, the comparisons with the squared edges of :func:`_rdf_sweep`."""
     for j in range(m):
         r2 = buf[j]
-        s = tab[np.uint64(r2 * inv_h)]
-        s += U1 if ext[s + U1] < r2 else U0  # at most one edge in a table cell: done
+        t = np.uint64(r2 * inv_h)
+        s = tab[t]
+        s += U1 if tedge[t] < r2 else U0  # at most one edge in a table cell: done
         if not exact:
             while ext[s] >= r2:
                 s -= U1
@@ -944,6 +946,9 @@ def _rdf_alone_sweep(x, L, edges, k):
     ext[nb + 2] = np.inf
     slots = np.zeros(nb + 2, dtype=np.int64)
     tab, inv_h, exact = _r2_slot_table(ext, hi2)
+    tedge = np.empty(tab.shape[0])  # the edge above each table cell's first slot
+    for t in range(tab.shape[0]):
+        tedge[t] = ext[tab[t] + U1]
     rlo = np.empty(2 * k + 2, dtype=np.int64)
     rhi = np.empty(2 * k + 2, dtype=np.int64)
     rsx = np.empty(2 * k + 2)
@@ -995,7 +1000,7 @@ def _rdf_alone_sweep(x, L, edges, k):
             a_end = start[c + 1]
             while a < a_end:
                 if m >= batch:
-                    _bin_r2(buf, m, tab, inv_h, ext, exact, slots)
+                    _bin_r2(buf, m, tab, tedge, inv_h, ext, exact, slots)
                     m = U0
                 two = a + 1 < a_end
                 a2 = a + 1
@@ -1030,7 +1035,7 @@ def _rdf_alone_sweep(x, L, edges, k):
                             m = _r2_pack8(xs, ys, b, bend - b, xa, ya, sx, sy, hi2, buf, m)
                             b += np.uint64(8)
                 a += 2 if two else 1
-    _bin_r2(buf, m, tab, inv_h, ext, exact, slots)
+    _bin_r2(buf, m, tab, tedge, inv_h, ext, exact, slots)
     counts = np.zeros(nb, dtype=np.int64)
     for b in range(nb):
         counts[b] = slots[b + 1]
