@@ -456,7 +456,8 @@ def cluster_sizes(x, L, diam, S):
     return [np.bincount(lab) for lab in labels]
 
 
-#: The rdf's cells are ``edges[-1] / RDF_SPLIT`` wide (at least), searched ``RDF_SPLIT`` cells each way:
+#: The cells of the rdf + clusters sweep (:func:`_rdf_sweep`; and of the rdf alone in a box of 2.5 to
+#: 3 r_max) are ``edges[-1] / RDF_SPLIT`` wide (at least), searched ``RDF_SPLIT`` cells each way:
 #: the cells visited cover ``(2k + 1)^2 / (2 k^2)`` r_max^2 per particle, 4.5 at k = 1, 3.1 at k = 2,
 #: against the half disc's 1.57 (fewer distances for nothing; measured in docs/benchmarks.md).
 RDF_SPLIT = 2
@@ -569,7 +570,8 @@ def _r2_slot_table(ext, hi2):
 
 @njit(**JIT)
 def _rdf_sweep(x, L, edges, k, diam, poly, f):
-    """The sweep of :func:`_pair_counts_rows`; with ``f > 0`` it also joins the clusters of cutoff
+    """The scalar row-range sweep of the rdf (with ``f = 0``, what :func:`_rdf_alone_sweep` computes
+    eight partners at a time: the tests' reference); with ``f > 0`` it also joins the clusters of cutoff
     factor ``f = 1 + S`` (union-find), for :func:`pair_counts_and_cluster_sizes`.
 
     Returns ``(counts, sizes)``: the pair counts, and the cluster sizes ((n_clusters,) int64, in the
