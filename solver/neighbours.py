@@ -469,6 +469,25 @@ RDF_SPLIT = 2
 #: session 11).
 RDF_ALONE_SPLIT = 1
 
+
+def _compiles_avx512() -> bool:
+    """Whether numba compiles for a CPU with AVX-512 (``NUMBA_CPU_FEATURES``, else the host's, as numba
+    chooses them): there the eight-lane compress store is one instruction; without it LLVM expands it
+    lane by lane, and the eight-lane sweep was 1.3x *slower* than the scalar one (AVX2, measured in
+    docs/performance-notes.md, session 11)."""
+    from numba.core import config
+
+    features = config.CPU_FEATURES
+    if features is None:
+        import llvmlite.binding as ll
+
+        features = ll.get_host_cpu_features().flatten()
+    return "+avx512f" in features.split(",")
+
+
+#: :func:`pair_counts` through the eight-lane sweep (:func:`_rdf_alone_sweep`), else the scalar one.
+RDF_EIGHT_LANES = _compiles_avx512()
+
 #: Unsigned zero and one for the indices of the rdf sweep's inner loops: numba indexes an array with a
 #: signed integer through a negative-index fix-up (a sign test, a mask and an add per access; the
 #: compiler cannot prove the compaction counters non-negative), with an unsigned one directly. The
@@ -491,13 +510,17 @@ def pair_counts(x, L, edges):
     cell pair once; :func:`_rdf_alone_sweep`, the squared distances eight at a time). Boxes with
     fewer than ``2 RDF_ALONE_SPLIT + 1`` such cells a side take cells of ``edges[-1] / RDF_SPLIT``
     (``2 RDF_SPLIT + 1`` a side), smaller ones the half stencil on cells of side ``edges[-1]``
-    (:func:`_pair_counts_stencil`). The counts are integers: any visiting order gives
-    the same ones.
+    (:func:`_pair_counts_stencil`). Without AVX-512 (:data:`RDF_EIGHT_LANES` false) the scalar sweep
+    :func:`_pair_counts_rows` on cells of ``edges[-1] / RDF_SPLIT``. The counts are integers: any
+    visiting order gives the same ones.
     """
     r_max = edges[edges.shape[0] - 1]
-    for k in (RDF_ALONE_SPLIT, RDF_SPLIT):  # a box of 2.5 to 3 r_max: the finer cells
-        if int(L / (r_max / k)) >= 2 * k + 1:
-            return _pair_counts_rows(x, L, edges, k)
+    if RDF_EIGHT_LANES:
+        for k in (RDF_ALONE_SPLIT, RDF_SPLIT):  # a box of 2.5 to 3 r_max: the finer cells
+            if int(L / (r_max / k)) >= 2 * k + 1:
+                return _rdf_alone_sweep(x, L, edges, k)
+    elif int(L / (r_max / RDF_SPLIT)) >= 2 * RDF_SPLIT + 1:
+        return _pair_counts_rows(x, L, edges, RDF_SPLIT)
     return _pair_counts_stencil(x, L, edges)
 
 
@@ -528,7 +551,7 @@ def rdf_sweep_takes_clusters(n, L, r_max, d_max, S) -> bool:
 @njit(**JIT)
 def _pair_counts_rows(x, L, edges, k):
     """:func:`pair_counts` on cells of side ``>= edges[-1] / k`` with row ranges (needs ``nc >= 2k + 1``)."""
-    return _rdf_alone_sweep(x, L, edges, k)
+    return _rdf_sweep(x, L, edges, k, np.empty(1), False, 0.0)[0]
 
 
 #: The rdf sweep's table over r^2 has cells of the smallest spacing of the squared edges (so that a
