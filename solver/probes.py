@@ -1039,7 +1039,10 @@ def _share_sweeps(probes) -> None:
     """Give a 2D ``clusters`` probe of one cutoff the sweep of another probe, where one serves both:
     the ``order`` probe's (:class:`_Psi6ClusterSweep`, when its cutoff holds the bonds:
     :func:`solver.neighbours.psi6_sweep_takes_clusters`), else the ``rdf`` probe's
-    (:class:`_RdfClusterSweep`, :func:`solver.neighbours.rdf_sweep_takes_clusters`)."""
+    (:class:`_RdfClusterSweep`, :func:`solver.neighbours.rdf_sweep_takes_clusters`), except where the
+    rdf alone has the eight-lane sweep (:data:`solver.neighbours.RDF_EIGHT_LANES`): there the two
+    kernels apart cost less than the fused sweep (3.3 against 5.1 ms at N = 1e4, docs/performance-notes.md,
+    session 11)."""
     clu = [p for p in probes if type(p) is ClusterProbe and len(p._S) == 1]
     if not (clu and hasattr(clu[0], "_sample_cache")):
         return
@@ -1053,14 +1056,14 @@ def _share_sweeps(probes) -> None:
         if psi6_sweep_takes_clusters(n, o._L, o._rc, d_max, c.cutoff):
             o._psi6_clusters = c._shared_sweep = _Psi6ClusterSweep(o._L, o._rc, c._d, c.cutoff)
             return
-    rdf = [p for p in probes if type(p) is PairCorrelationProbe]
-    if not rdf:
-        return
-    from solver.neighbours import rdf_sweep_takes_clusters
+    from solver import neighbours
 
+    rdf = [p for p in probes if type(p) is PairCorrelationProbe]
+    if not rdf or neighbours.RDF_EIGHT_LANES:
+        return
     r = rdf[0]
     edges = r._edges * r._d
-    if rdf_sweep_takes_clusters(n, r._L, float(edges[-1]), d_max, c.cutoff):
+    if neighbours.rdf_sweep_takes_clusters(n, r._L, float(edges[-1]), d_max, c.cutoff):
         r._rdf_clusters = c._shared_sweep = _RdfClusterSweep(r._L, edges, c._d, c.cutoff)
 
 

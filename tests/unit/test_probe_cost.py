@@ -246,11 +246,17 @@ def test_rdf_sweep_with_clusters_declines_a_cutoff_beyond_r_max_or_a_small_box()
     assert nb.pair_counts_and_cluster_sizes(x[:0], 20.0, edges, np.ones(1), 0.1) is None
 
 
-def test_make_probes_shares_a_sweep_with_one_cutoff_clusters_in_2d_only():
+def test_make_probes_shares_a_sweep_with_one_cutoff_clusters_in_2d_only(monkeypatch):
     from solver.probes import make_probes
 
     shared = ("_rdf_clusters", "_psi6_clusters", "_shared_sweep")
     scene = Scene(1500, packing_fraction=0.25, restitution=0.7, tc=1e-5, seed=3)
+    # where the rdf alone has the eight-lane sweep, it and the clusters' kernel apart beat the fused
+    # sweep: no sharing
+    monkeypatch.setattr(nb, "RDF_EIGHT_LANES", True)
+    for names, opts in ((["rdf", "clusters"], {}), (["rdf", "order", "clusters"], {"clusters": {"S": 0.3}})):
+        assert not any(k in p.__dict__ for p in make_probes(names, scene, opts) for k in shared), names
+    monkeypatch.setattr(nb, "RDF_EIGHT_LANES", False)  # the scalar rdf: the fused sweep (any machine)
     r, c = make_probes(["rdf", "clusters"], scene)
     assert r._rdf_clusters is c._shared_sweep
     # with the order probe the clusters go with psi6 (cutoff 1.1 d within 1.2 d), the rdf counts alone
@@ -283,9 +289,10 @@ def test_make_probes_shares_a_sweep_with_one_cutoff_clusters_in_2d_only():
         (["rdf", "order", "clusters"], {"clusters": {"S": 0.3}}, "_rdf_clusters"),  # beyond: with the rdf
     ],
 )
-def test_probes_sharing_a_sweep_write_the_bits_they_write_alone(cooled, names, opts, via):
+def test_probes_sharing_a_sweep_write_the_bits_they_write_alone(cooled, names, opts, via, monkeypatch):
     from solver.probes import make_probes
 
+    monkeypatch.setattr(nb, "RDF_EIGHT_LANES", False)  # the fused rdf sweep is shared on any machine
     scene, sim = cooled
     together = make_probes(names, scene, opts)
     assert any(via in p.__dict__ for p in together)  # the sweep is shared as the case says
