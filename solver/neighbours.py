@@ -38,10 +38,11 @@ import math
 import numpy as np
 from llvmlite import ir
 from numba import njit
-from numba.core import types
+from numba.core import cgutils, types
 from numba.extending import intrinsic
 
 from solver.jitconf import JIT
+from solver.sample_kernels import fold
 
 
 def wrapped(positions, L):
@@ -68,10 +69,7 @@ def gather_rows(P, ids, c0, L):
     for i in range(n):
         j = ids[i]
         for c in range(2):
-            p = P[i, c0 + c]
-            if L > 0.0 and not (0.0 < p < L):
-                p = p % L
-            out[j, c] = p
+            out[j, c] = fold(P[i, c0 + c], L)
     return out
 
 
@@ -88,10 +86,7 @@ def gather_rows3(P, ids, c0, c2, L):
     for i in range(n):
         j = ids[i]
         for c in range(3):
-            p = P[i, c0 + c] if c < 2 else P[i, c2]
-            if L > 0.0 and not (0.0 < p < L):
-                p = p % L
-            out[j, c] = p
+            out[j, c] = fold(P[i, c0 + c] if c < 2 else P[i, c2], L)
     return out
 
 
@@ -471,17 +466,16 @@ RDF_ALONE_SPLIT = 1
 
 
 def _compiles_avx512() -> bool:
-    """Whether numba compiles for a CPU with AVX-512 (``NUMBA_CPU_FEATURES``, else the host's, as numba
-    chooses them): there the eight-lane compress store is one instruction; without it LLVM expands it
-    lane by lane, and the eight-lane sweep was 1.3x *slower* than the scalar one (AVX2, measured in
+    """Whether numba compiles for a CPU with AVX-512: the features numba compiles for and keys its
+    cache on (``NUMBA_CPU_FEATURES``, else the host's less any AVX that ``NUMBA_ENABLE_AVX`` turns
+    off). There the eight-lane compress store is one instruction; without it LLVM expands it lane by
+    lane, and the eight-lane sweep was 1.3x *slower* than the scalar one (AVX2, measured in
     docs/performance-notes.md, session 11)."""
-    from numba.core import config
+    from numba.core import codegen, config
 
     features = config.CPU_FEATURES
     if features is None:
-        import llvmlite.binding as ll
-
-        features = ll.get_host_cpu_features().flatten()
+        features = codegen.get_host_cpu_features()
     return "+avx512f" in features.split(",")
 
 
@@ -496,7 +490,6 @@ U0 = np.uint64(0)
 U1 = np.uint64(1)
 
 
-@njit(**JIT)
 def pair_counts(x, L, edges):
     """Unordered pairs per separation bin: ``counts[b]`` pairs with ``edges[b] < r <= edges[b+1]``.
 
@@ -512,9 +505,13 @@ def pair_counts(x, L, edges):
     (``2 RDF_SPLIT + 1`` a side), smaller ones the half stencil on cells of side ``edges[-1]``
     (:func:`_pair_counts_stencil`). Without AVX-512 (:data:`RDF_EIGHT_LANES` false) the scalar sweep
     :func:`_pair_counts_rows` on cells of ``edges[-1] / RDF_SPLIT``. The counts are integers: any
-    visiting order gives the same ones.
+    visiting order gives the same ones. (A Python function: it reads :data:`RDF_EIGHT_LANES` at each
+    call, where a compiled one would keep in numba's cache the value it was compiled with.)
     """
-    r_max = edges[edges.shape[0] - 1]
+    x = np.ascontiguousarray(x, dtype=np.float64)
+    edges = np.ascontiguousarray(edges, dtype=np.float64)
+    L = float(L)
+    r_max = float(edges[-1])
     if RDF_EIGHT_LANES:
         for k in (RDF_ALONE_SPLIT, RDF_SPLIT):  # a box of 2.5 to 3 r_max: the finer cells
             if int(L / (r_max / k)) >= 2 * k + 1:
@@ -592,6 +589,103 @@ def _r2_slot_table(ext, hi2):
 
 
 @njit(**JIT)
+def _slot_tables(e2):
+    """The bins of the rdf sweeps over the squared edges ``e2`` (nb + 1,): ``ext`` (the squared edges
+    between -inf and +inf: slot s holds ``ext[s] < r^2 <= ext[s + 1]``, 0 for r <= edges[0], 1 + b for
+    bin b, nb + 1 beyond), ``slots`` (zeros), the table over r^2 ``tab, inv_h, exact``
+    (:func:`_r2_slot_table`) and ``tedge[t] = ext[tab[t] + 1]``, the edge above each table cell's
+    first slot (:func:`_bin_r2`)."""
+    nb = e2.shape[0] - 1
+    ext = np.empty(nb + 3)
+    ext[0] = -np.inf
+    ext[1 : nb + 2] = e2
+    ext[nb + 2] = np.inf
+    slots = np.zeros(nb + 2, dtype=np.int64)
+    tab, inv_h, exact = _r2_slot_table(ext, e2[nb])
+    tedge = np.empty(tab.shape[0])
+    for t in range(tab.shape[0]):
+        tedge[t] = ext[tab[t] + U1]
+    return ext, slots, tab, tedge, inv_h, exact
+
+
+@njit(inline="always", **JIT)
+def _bin_r2(buf, m, tab, tedge, inv_h, ext, exact, slots):
+    """Adds the slots of ``buf[:m]`` (squared distances ``0 <= r^2 <= hi2``) to ``slots`` (slot s holds
+    ``ext[s] < r^2 <= ext[s + 1]``): the table's guess ``tab[t]`` (:func:`_r2_slot_table`), one step
+    past the edge ``tedge[t] = ext[tab[t] + 1]`` (loaded beside the guess, not after it; the same
+    slot as ``ext[tab[t] + 1]`` after it), then, where the table is not ``exact``, the comparisons
+    with the squared edges until exact (s >= 1 while ``ext[s] >= r^2``, as ``ext[0] = -inf``: the
+    unsigned s never goes below 0)."""
+    for j in range(m):
+        r2 = buf[j]
+        t = np.uint64(r2 * inv_h)
+        s = tab[t]
+        s += U1 if tedge[t] < r2 else U0  # at most one edge in a table cell: done
+        if not exact:
+            while ext[s] >= r2:
+                s -= U1
+            while ext[s + U1] < r2:
+                s += U1
+        slots[s] += 1
+
+
+@njit(inline="always", **JIT)
+def _row_ranges(start, cx, cy, nc, k, L, rlo, rhi, rsx, rsy, rdy):
+    """The row ranges of cell ``(cx, cy)`` for the rdf sweeps (:func:`_rdf_sweep`,
+    :func:`_rdf_alone_sweep`): ``[rlo[q], rhi[q])`` of the cell-sorted arrays, image ``(rsx[q],
+    rsy[q])`` and row offset ``rdy[q]`` for ``q < nr``: the own row's cells past the own one up to
+    ``cx + k`` beyond the box's edge (the own row's first range, from the own cell on, ends at
+    ``own_end`` and is the caller's), then rows ``cy + 1 .. cy + k``, cells ``cx - k .. cx + k``, a
+    range split where it wraps. Returns ``(nr, own_end)``."""
+    row = cy * nc
+    nr = 0
+    # own row: cells cx .. cx + k (the own cell from a + 1 on: the caller)
+    if cx + k < nc:
+        own_end = start[row + cx + k + 1]
+    else:
+        own_end = start[row + nc]
+        rlo[nr] = start[row]
+        rhi[nr] = start[row + cx + k - nc + 1]
+        rsx[nr] = L
+        rsy[nr] = 0.0
+        rdy[nr] = 0
+        nr += 1
+    # rows cy + 1 .. cy + k: cells cx - k .. cx + k
+    for dy in range(1, k + 1):
+        ny = cy + dy
+        sy = 0.0
+        if ny >= nc:
+            ny -= nc
+            sy = L
+        r0 = ny * nc
+        lo = cx - k
+        hi = cx + k
+        if lo < 0:
+            rlo[nr] = start[r0 + lo + nc]
+            rhi[nr] = start[r0 + nc]
+            rsx[nr] = -L
+            rsy[nr] = sy
+            rdy[nr] = dy
+            nr += 1
+            lo = 0
+        if hi >= nc:
+            rlo[nr] = start[r0]
+            rhi[nr] = start[r0 + hi - nc + 1]
+            rsx[nr] = L
+            rsy[nr] = sy
+            rdy[nr] = dy
+            nr += 1
+            hi = nc - 1
+        rlo[nr] = start[r0 + lo]
+        rhi[nr] = start[r0 + hi + 1]
+        rsx[nr] = 0.0
+        rsy[nr] = sy
+        rdy[nr] = dy
+        nr += 1
+    return nr, own_end
+
+
+@njit(**JIT)
 def _rdf_sweep(x, L, edges, k, diam, poly, f):
     """The scalar row-range sweep of the rdf (with ``f = 0``, what :func:`_rdf_alone_sweep` computes
     eight partners at a time: the tests' reference); with ``f > 0`` it also joins the clusters of cutoff
@@ -641,13 +735,7 @@ def _rdf_sweep(x, L, edges, k, diam, poly, f):
         ds[0] = diam[0]
         cut0 = f * ds[0]
     cut02 = cut0 * cut0
-    # slots: 0 for r <= edges[0], 1 + b for bin b, nb + 1 for r > edges[-1]
-    ext = np.empty(nb + 3)
-    ext[0] = -np.inf
-    ext[1 : nb + 2] = e2
-    ext[nb + 2] = np.inf
-    slots = np.zeros(nb + 2, dtype=np.int64)
-    tab, inv_h, exact = _r2_slot_table(ext, hi2)
+    ext, slots, tab, tedge, inv_h, exact = _slot_tables(e2)
     # ranges [rlo, rhi) of the cell-sorted arrays met by every particle of a cell (the own row's
     # first range starts after the particle itself and is handled apart)
     rlo = np.empty(2 * k + 2, dtype=np.int64)
@@ -670,50 +758,7 @@ def _rdf_sweep(x, L, edges, k, diam, poly, f):
         row = cy * nc
         for cx in range(nc):
             c = row + cx
-            nr = 0
-            # own row: cells cx .. cx + k (the own cell from a + 1 on: below)
-            if cx + k < nc:
-                own_end = start[row + cx + k + 1]
-            else:
-                own_end = start[row + nc]
-                rlo[nr] = start[row]
-                rhi[nr] = start[row + cx + k - nc + 1]
-                rsx[nr] = L
-                rsy[nr] = 0.0
-                rdy[nr] = 0
-                nr += 1
-            # rows cy + 1 .. cy + k: cells cx - k .. cx + k
-            for dy in range(1, k + 1):
-                ny = cy + dy
-                sy = 0.0
-                if ny >= nc:
-                    ny -= nc
-                    sy = L
-                r0 = ny * nc
-                lo = cx - k
-                hi = cx + k
-                if lo < 0:
-                    rlo[nr] = start[r0 + lo + nc]
-                    rhi[nr] = start[r0 + nc]
-                    rsx[nr] = -L
-                    rsy[nr] = sy
-                    rdy[nr] = dy
-                    nr += 1
-                    lo = 0
-                if hi >= nc:
-                    rlo[nr] = start[r0]
-                    rhi[nr] = start[r0 + hi - nc + 1]
-                    rsx[nr] = L
-                    rsy[nr] = sy
-                    rdy[nr] = dy
-                    nr += 1
-                    hi = nc - 1
-                rlo[nr] = start[r0 + lo]
-                rhi[nr] = start[r0 + hi + 1]
-                rsx[nr] = 0.0
-                rsy[nr] = sy
-                rdy[nr] = dy
-                nr += 1
+            nr, own_end = _row_ranges(start, cx, cy, nc, k, L, rlo, rhi, rsx, rsy, rdy)
             # the particles of the cell two at a time (a, a2 = a + 1): both meet the same partners
             # from a + 2 on (a2 is a's first), so one load of each partner serves two distances and
             # each range's loop runs once for two particles (a last odd one goes alone)
@@ -813,20 +858,8 @@ def _rdf_sweep(x, L, edges, k, diam, poly, f):
                                 r2 = dx * dx + dy * dy
                                 buf[m] = r2
                                 m += U1 if r2 <= hi2 else U0
-                # every distance within edges[-1] gets its slot: slot s holds ext[s] < r^2 <=
-                # ext[s + 1], guessed from the table over r^2 (no square root) and corrected by
-                # comparisons with the squared edges only, so exact (s >= 1 while ext[s] >= r^2, as
-                # ext[0] = -inf: the unsigned s never goes below 0)
-                for j in range(m):
-                    r2 = buf[j]  # 0 <= r2 <= hi2 (NaN fails the compaction's test)
-                    s = tab[np.uint64(r2 * inv_h)]
-                    s += U1 if ext[s + U1] < r2 else U0  # at most one edge in a table cell: done
-                    if not exact:
-                        while ext[s] >= r2:  # exact: r^2 against the squared edges only
-                            s -= U1
-                        while ext[s + U1] < r2:
-                            s += U1
-                    slots[s] += 1
+                # every distance within edges[-1] gets its slot (NaN fails the compaction's test)
+                _bin_r2(buf, m, tab, tedge, inv_h, ext, exact, slots)
                 if fuse:  # the bonds of a, then of a2 (the union-find roots do not depend on it)
                     for t in range(2 if two else 1):
                         aa = a if t == 0 else a2
@@ -863,10 +896,6 @@ def _splat8(builder, value, vty):
     return builder.shuffle_vector(one, ir.Constant(vty, ir.Undefined), zeros)
 
 
-def _declared(module, name, fnty):
-    return module.globals.get(name) or ir.Function(module, fnty, name)
-
-
 def _r2_pack8_codegen(n_disks):
     def codegen(context, builder, signature, args):
         xs, ys, b, nl = args[:4]
@@ -882,13 +911,13 @@ def _r2_pack8_codegen(n_disks):
         vsx = _splat8(builder, sx, _F64X8)
         vsy = _splat8(builder, sy, _F64X8)
         vhi = _splat8(builder, hi2, _F64X8)
-        store = _declared(
+        store = cgutils.get_or_insert_function(
             builder.module,
-            "llvm.masked.compressstore.v8f64",
             ir.FunctionType(ir.VoidType(), [_F64X8, ir.DoubleType().as_pointer(), _I1X8]),
+            "llvm.masked.compressstore.v8f64",
         )
         i8 = ir.IntType(8)
-        popcount = _declared(builder.module, "llvm.ctpop.i8", ir.FunctionType(i8, [i8]))
+        popcount = cgutils.get_or_insert_function(builder.module, ir.FunctionType(i8, [i8]), "llvm.ctpop.i8")
         for d in range(n_disks):
             # the scalar sweep's operations lane by lane: dx = (x_b - x_a) + s_x, r^2 = dx dx + dy dy
             dx = builder.fadd(builder.fsub(vx, _splat8(builder, disks[2 * d], _F64X8)), vsx)
@@ -908,8 +937,8 @@ def _r2_pack8(typingctx, xs, ys, b, nl, xa, ya, sx, sy, hi2, buf, m):
     (``dx = (xs[b] - xa) + sx``, ``dy = (ys[b] - ya) + sy``, ``r^2 = dx dx + dy dy``, the operations and
     bits of the scalar loop, eight lanes at a time) packed into ``buf`` from ``m`` on; returns the new
     ``m`` (uint64). Reads ``xs, ys`` up to ``b + 7`` whatever ``nl`` (the arrays carry 8 spare
-    entries) and may write ``buf`` up to ``m + 7``. ``llvm.masked.compressstore``: ``vcompresspd``
-    with AVX-512, a scalar expansion elsewhere."""
+    entries) and writes only the kept lanes, ``buf[m]`` up to below the new ``m``.
+    ``llvm.masked.compressstore``: ``vcompresspd`` with AVX-512, a scalar expansion elsewhere."""
     return types.uint64(xs, ys, b, nl, xa, ya, sx, sy, hi2, buf, m), _r2_pack8_codegen(1)
 
 
@@ -923,25 +952,6 @@ def _r2_pack8x2(typingctx, xs, ys, b, nl, xa, ya, xa2, ya2, sx, sy, hi2, buf, m)
 #: fewer ends of the bin loop than one batch per pair of particles (0.9x; docs/performance-notes.md,
 #: session 11).
 RDF_BIN_BATCH = 4096
-
-
-@njit(inline="always", **JIT)
-def _bin_r2(buf, m, tab, tedge, inv_h, ext, exact, slots):
-    """Adds the slots of ``buf[:m]`` (squared distances ``0 <= r^2 <= hi2``) to ``slots`` (slot s holds
-    ``ext[s] < r^2 <= ext[s + 1]``): the table's guess ``tab[t]`` (:func:`_r2_slot_table`), one step
-    past the edge ``tedge[t] = ext[tab[t] + 1]`` (loaded beside the guess, not after it), then, where
-    the table is not ``exact``, the comparisons with the squared edges of :func:`_rdf_sweep`."""
-    for j in range(m):
-        r2 = buf[j]
-        t = np.uint64(r2 * inv_h)
-        s = tab[t]
-        s += U1 if tedge[t] < r2 else U0  # at most one edge in a table cell: done
-        if not exact:
-            while ext[s] >= r2:
-                s -= U1
-            while ext[s + U1] < r2:
-                s += U1
-        slots[s] += 1
 
 
 @njit(**JIT)
@@ -965,62 +975,17 @@ def _rdf_alone_sweep(x, L, edges, k):
     batch = np.uint64(RDF_BIN_BATCH)
     buf = np.empty(RDF_BIN_BATCH + 2 * n + 16)  # a batch and the distances of one more pair
     m = U0
-    ext = np.empty(nb + 3)
-    ext[0] = -np.inf
-    ext[1 : nb + 2] = e2
-    ext[nb + 2] = np.inf
-    slots = np.zeros(nb + 2, dtype=np.int64)
-    tab, inv_h, exact = _r2_slot_table(ext, hi2)
-    tedge = np.empty(tab.shape[0])  # the edge above each table cell's first slot
-    for t in range(tab.shape[0]):
-        tedge[t] = ext[tab[t] + U1]
+    ext, slots, tab, tedge, inv_h, exact = _slot_tables(e2)
     rlo = np.empty(2 * k + 2, dtype=np.int64)
     rhi = np.empty(2 * k + 2, dtype=np.int64)
     rsx = np.empty(2 * k + 2)
     rsy = np.empty(2 * k + 2)
+    rdy = np.empty(2 * k + 2, dtype=np.int64)
     for cy in range(nc):
         row = cy * nc
         for cx in range(nc):
             c = row + cx
-            nr = 0
-            # the ranges and images of _rdf_sweep
-            if cx + k < nc:
-                own_end = start[row + cx + k + 1]
-            else:
-                own_end = start[row + nc]
-                rlo[nr] = start[row]
-                rhi[nr] = start[row + cx + k - nc + 1]
-                rsx[nr] = L
-                rsy[nr] = 0.0
-                nr += 1
-            for dy in range(1, k + 1):
-                ny = cy + dy
-                sy = 0.0
-                if ny >= nc:
-                    ny -= nc
-                    sy = L
-                r0 = ny * nc
-                lo = cx - k
-                hi = cx + k
-                if lo < 0:
-                    rlo[nr] = start[r0 + lo + nc]
-                    rhi[nr] = start[r0 + nc]
-                    rsx[nr] = -L
-                    rsy[nr] = sy
-                    nr += 1
-                    lo = 0
-                if hi >= nc:
-                    rlo[nr] = start[r0]
-                    rhi[nr] = start[r0 + hi - nc + 1]
-                    rsx[nr] = L
-                    rsy[nr] = sy
-                    nr += 1
-                    hi = nc - 1
-                rlo[nr] = start[r0 + lo]
-                rhi[nr] = start[r0 + hi + 1]
-                rsx[nr] = 0.0
-                rsy[nr] = sy
-                nr += 1
+            nr, own_end = _row_ranges(start, cx, cy, nc, k, L, rlo, rhi, rsx, rsy, rdy)
             a = start[c]
             a_end = start[c + 1]
             while a < a_end:

@@ -36,7 +36,7 @@ class SampleData:
     kernels shared by two probes (:meth:`shared`). The probes only read them (never write into
     them), so a probe sees the bits it would read itself."""
 
-    __slots__ = ("sim", "key", "_pos", "_vel", "_wrapped", "_energy", "_counts", "_memo", "_wants", "_inside")
+    __slots__ = ("sim", "key", "_pos", "_vel", "_wrapped", "_energy", "_counts", "_memo", "_inside")
 
     def __init__(self, sim, wants: frozenset | None = None):
         self.sim = sim
@@ -44,16 +44,14 @@ class SampleData:
         self._pos = self._vel = self._energy = self._counts = None
         self._wrapped: dict[float, np.ndarray] = {}
         self._memo: dict = {}
-        #: the reads (:attr:`Probe.reads`) of the probes sharing this sample, made in one pass at the
-        #: first of them (:meth:`_read_together`); None: each read on its own
-        self._wants = wants
         self._inside = None  # the box side L when the positions are known to be in [0, L)
+        if wants:
+            self._read_together(wants)
 
-    def _read_together(self) -> None:
-        """The wanted reads in one pass over the simulation's rows (``sim.sample_reads``, a 2D
-        :class:`solver.Simulation`; the same bits as the properties), once; nothing for other
-        objects, whose reads are then made one at a time."""
-        wants, self._wants = self._wants, None
+    def _read_together(self, wants: frozenset) -> None:
+        """The reads ``wants`` (:attr:`Probe.reads` of the probes sharing this sample) in one pass over
+        the simulation's rows (``sim.sample_reads``, a 2D :class:`solver.Simulation`; the same bits
+        as the properties); nothing for other objects, whose reads are then made one at a time."""
         reads = getattr(self.sim, "sample_reads", None)
         got = None if reads is None else reads(*(k in wants for k in READS))
         if got is None:
@@ -73,10 +71,7 @@ class SampleData:
     def collision_counts(self) -> np.ndarray:
         """``sim.collision_counts`` as an (N,) int64 array (``np.asarray(..., dtype=np.int64)``)."""
         if self._counts is None:
-            if self._wants is not None:
-                self._read_together()
-            if self._counts is None:
-                self._counts = np.asarray(self.sim.collision_counts, dtype=np.int64)
+            self._counts = np.asarray(self.sim.collision_counts, dtype=np.int64)
         return self._counts
 
     def shared(self, key, compute):
@@ -89,26 +84,17 @@ class SampleData:
     def energy(self):
         """``sim.energy()`` (E = K / K(0), Luding 2002, Eq. (3)), as the simulation returns it."""
         if self._energy is None:
-            if self._wants is not None:
-                self._read_together()
-            if self._energy is None:
-                self._energy = self.sim.energy()
+            self._energy = self.sim.energy()
         return self._energy
 
     def positions(self) -> np.ndarray:
         if self._pos is None:
-            if self._wants is not None:
-                self._read_together()
-            if self._pos is None:
-                self._pos = sim_positions(self.sim)
+            self._pos = sim_positions(self.sim)
         return self._pos
 
     def velocities(self) -> np.ndarray:
         if self._vel is None:
-            if self._wants is not None:
-                self._read_together()
-            if self._vel is None:
-                self._vel = sim_velocities(self.sim)
+            self._vel = sim_velocities(self.sim)
         return self._vel
 
     def wrapped_positions(self, L: float) -> np.ndarray:

@@ -610,33 +610,29 @@ class SnapshotProbe(Probe):
         tol = 1.0 + 1e-9
         if self._next is None:
             self._next = self._thresholds()
-        if tau * tol < self._next:  # no snapshot due and no window to open (the tests below, all False)
-            self._memory.advance(sim, counts)
-            self._prev_tau = tau
-            return {}
-        self._next = None  # the state changes below: the thresholds again at the next sample
-        pending = np.isnan(self._tau)
-        due = pending & (self._requested <= tau * tol)
-        if np.any(due):
-            pos = _wrapped_positions(data.positions(), self.scene.box_length)
-            for i in np.flatnonzero(due):
-                if np.isfinite(self._start_t[i]):
-                    c0, t0, tau0 = self._start_counts[i], self._start_t[i], self._start_tau[i]
-                else:
-                    c0, t0, tau0 = prev_counts, prev_t, prev_tau
-                dt = t - t0
-                self._rate[i] = (counts - c0) / dt if dt > 0.0 else np.nan
-                self._tau[i] = tau
-                self._window_tau[i] = tau0
-                self._x[i] = pos[:, 0]
-                self._y[i] = pos[:, 1]
-        start = (
-            pending & ~due & np.isnan(self._start_t) & (self.options["window"] * self._requested <= tau * tol)
-        )
-        for i in np.flatnonzero(start):
-            self._start_counts[i] = counts
-            self._start_t[i] = t
-            self._start_tau[i] = tau
+        if not tau * tol < self._next:  # a snapshot due or a window to open (else the tests find none)
+            self._next = None  # the state changes below: the thresholds again at the next sample
+            pending = np.isnan(self._tau)
+            due = pending & (self._requested <= tau * tol)
+            if np.any(due):
+                pos = _wrapped_positions(data.positions(), self.scene.box_length)
+                for i in np.flatnonzero(due):
+                    if np.isfinite(self._start_t[i]):
+                        c0, t0, tau0 = self._start_counts[i], self._start_t[i], self._start_tau[i]
+                    else:
+                        c0, t0, tau0 = prev_counts, prev_t, prev_tau
+                    dt = t - t0
+                    self._rate[i] = (counts - c0) / dt if dt > 0.0 else np.nan
+                    self._tau[i] = tau
+                    self._window_tau[i] = tau0
+                    self._x[i] = pos[:, 0]
+                    self._y[i] = pos[:, 1]
+            opens = self.options["window"] * self._requested <= tau * tol
+            start = pending & ~due & np.isnan(self._start_t) & opens
+            for i in np.flatnonzero(start):
+                self._start_counts[i] = counts
+                self._start_t[i] = t
+                self._start_tau[i] = tau
         self._memory.advance(sim, counts)
         self._prev_tau = tau
         return {}
@@ -1067,8 +1063,9 @@ def _share_sweeps(probes) -> None:
         r._rdf_clusters = c._shared_sweep = _RdfClusterSweep(r._L, edges, c._d, c.cutoff)
 
 
-#: The scene of :func:`warm_up`: large enough (L = 17.7 d) for every probe's main kernel path (the rdf's
-#: row ranges need L >= 12.5 d at r_max = 5 d), small enough to cost nothing but the kernels' loading.
+#: The scene of :func:`warm_up`: large enough (L = 17.7 d) for every probe's main kernel path (at
+#: r_max = 5 d the rdf's row ranges need L >= 15 d on the eight-lane sweep's cells of r_max, 12.5 d on
+#: the scalar sweep's of r_max / 2), small enough to cost nothing but the kernels' loading.
 WARM_UP_PARTICLES = 100
 
 

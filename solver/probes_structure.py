@@ -388,7 +388,6 @@ class FlowProbe(Probe):
         self.options["taus"] = tuple(float(t) for t in taus)
         self._L, self._d, self._nb = L, d, nb
         self._b = L / nb
-        self._bd = np.array([self._b, d])  # the vortex length's r * b / d (solver.sample_kernels.first_zero)
         self._m = np.ascontiguousarray(scene.mass_array(), dtype=np.float64)
         self._M = float(self._m.sum())
         self._n = scene.n_particles
@@ -531,12 +530,12 @@ class FlowProbe(Probe):
     def values(self, cnt, mass, jx, jy, ke, E, K0):
         """The variables of one sample (all but the snapshots) from the box fields of :meth:`fields`,
         the energy E = K / K(0) and K(0)."""
-        from solver.sample_kernels import first_zero, flow_grid_sums, flow_modes
+        from solver.sample_kernels import first_zero, flow_grid, flow_modes
 
-        # per box: kcg = |J|^2 / (2 M), the flow term with the noise removed (both summed as np.sum
-        # sums), and the fields of the transforms (jx, jy, n; u_y, w along x; u_x, w along y, transposed)
-        fl_sum, kcg_sum, f = flow_grid_sums(cnt, mass, jx, jy, ke)
-        flow = float(fl_sum) / K0
+        # per box: kcg = |J|^2 / (2 M), the flow term with the noise removed, and the fields of the
+        # transforms (jx, jy, n; u_y, w along x; u_x, w along y, transposed)
+        kcg, fl, f = flow_grid(cnt, mass, jx, jy, ke)
+        flow = float(np.sum(fl)) / K0
         # one real transform along the last axis for all seven fields (each row's transform is the
         # one it gets alone), then along the second axis for jx, jy and n (their rfft2)
         rows = np.fft.rfft(f, axis=2)
@@ -548,11 +547,11 @@ class FlowProbe(Probe):
         tr, lo, sf, p = flow_modes(
             fx, fy, fr, self._cx, self._cy, self._shell, self._wgt, self._modes, norm, self._n, rows[3:]
         )
-        vortex = first_zero(np.fft.irfft(p, n=self._nb), self._bd)
+        vortex = first_zero(np.fft.irfft(p, n=self._nb), self._b, self._d)
         return {
             "flow_energy": np.float64(flow),
             "thermal_energy": np.float64(E - flow),
-            "flow_energy_uncorrected": np.float64(float(kcg_sum) / K0),
+            "flow_energy_uncorrected": np.float64(float(kcg.sum()) / K0),
             "transverse_spectrum": tr,
             "longitudinal_spectrum": lo,
             "structure_factor": sf,

@@ -4,8 +4,10 @@ Each kernel replaces a chain of numpy calls (each a pass over the data with a te
 and computes every value with the same floating-point operations in the same order as the numpy code
 it replaces, so the results are bit for bit those of that code (checked in
 tests/unit/test_sample_kernels.py against the numpy expressions). Where the numpy code ends in a
-reduction (``np.sum`` adds pairwise, ``np.add.reduce`` along a non-contiguous axis adds row by row),
-the kernel writes the terms and the caller keeps the numpy reduction.
+reduction over many terms (``np.sum`` adds pairwise, in blocks whose size depends on numpy's
+version), the kernel writes the terms and the caller keeps the numpy reduction; short ones (the
+flow probe's power sums over one axis of its grid: row by row along a non-contiguous axis, pairwise
+along a contiguous one, :func:`_pairwise_sum`) are made in the kernel.
 """
 
 from __future__ import annotations
@@ -14,6 +16,23 @@ import numpy as np
 from numba import njit
 
 from solver.jitconf import JIT
+
+
+@njit(**JIT)
+def fold(p, L):
+    """A coordinate folded into the box as ``Simulation.positions`` folds it, ``p % L`` (Python's
+    ``%``: fmod with the sign of L, as ``np.mod``), skipped for ``p`` in ``(0, L)``, where the
+    remainder is ``p`` exactly; ``L <= 0`` (velocities) leaves ``p`` as it is."""
+    if L > 0.0 and not (0.0 < p < L):
+        return p % L
+    return p
+
+
+@njit(**JIT)
+def since(c, c0):
+    """The collisions since a counter read ``c0`` now reads ``c`` (int64 values of int32 counters that
+    wrap around): the difference modulo 2^32."""
+    return (np.int64(c) - np.int64(c0)) & 0xFFFFFFFF
 
 
 @njit(**JIT)
@@ -43,7 +62,7 @@ def counts_since(I, col, c0, ids):
     n = ids.shape[0]
     out = np.empty(n, dtype=np.int64)
     for k in range(n):
-        out[ids[k]] = (np.int64(I[k, col]) - np.int64(c0[k])) & 0xFFFFFFFF
+        out[ids[k]] = since(I[k, col], c0[k])
     return out
 
 
@@ -58,7 +77,7 @@ def count_histogram(counts, start, table, edges):
     hist = np.zeros(nbin, dtype=np.int64)
     nt = table.shape[0]
     for i in range(counts.shape[0]):
-        c = (counts[i] - start[i]) & 0xFFFFFFFF
+        c = since(counts[i], start[i])
         if c < nt:
             b = np.int64(table[c])
         else:
@@ -208,11 +227,9 @@ def read_rows(P, ids, rank, ranked, I, c0, L, cols, want_pos, want_vel, want_ke,
         j = ids[i]
         if want_pos:
             for c in range(2):
-                p = P[i, cx + c]
-                if not (0.0 < p < L):
-                    p = p % L
-                    if not (p >= 0.0 and p < L):
-                        inside = False
+                p = fold(P[i, cx + c], L)
+                if not (p >= 0.0 and p < L):
+                    inside = False
                 pos[j, c] = p
         if want_vel or want_ke:
             vx = P[i, cvx]
@@ -223,59 +240,60 @@ def read_rows(P, ids, rank, ranked, I, c0, L, cols, want_pos, want_vel, want_ke,
             if want_ke:
                 terms[rank[i] if ranked else i] = (vx * vx + vy * vy) / P[i, cim]
         if want_counts:
-            counts[j] = (np.int64(I[i, ccc]) - np.int64(c0[i])) & 0xFFFFFFFF
+            counts[j] = since(I[i, ccc], c0[i])
     return pos, vel, terms, counts, inside
 
 
 @njit(**JIT)
-def _pairwise_sum(a, start, n, stride):
-    """``np.sum`` of ``n`` doubles ``a[start + i * stride]`` with its bits: numpy starts the sum at its
-    identity, +0, and adds the pairwise sum of the terms (below 8 terms one after the other from -0;
-    up to 128 eight partial sums, combined ``((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))``, then
-    the rest one after the other; above 128 the two halves, split at a multiple of 8)."""
-    return 0.0 + _pairwise(a, start, n, stride)
+def _pairwise_sum(a):
+    """``np.sum`` of the contiguous (n,) doubles ``a`` with its bits, for n <= 8192 (numpy before 2.3
+    adds longer arrays in blocks of 8192): numpy starts the sum at its identity, +0, and adds the
+    pairwise sum of the terms (below 8 terms one after the other from -0; up to 128 eight partial
+    sums, combined ``((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))``, then the rest one after the
+    other; above 128 the two halves, split at a multiple of 8)."""
+    return 0.0 + _pairwise(a, 0, a.shape[0])
 
 
 @njit(**JIT)
-def _pairwise_block(a, start, n, stride):
-    """numpy's pairwise sum of at most 128 terms (see :func:`_pairwise_sum`)."""
+def _pairwise_block(a, start, n):
+    """numpy's pairwise sum of the at most 128 terms ``a[start:start + n]`` (see :func:`_pairwise_sum`)."""
     if n < 8:
         res = -0.0
         for i in range(n):
-            res += a[start + i * stride]
+            res += a[start + i]
         return res
     r0 = a[start]
-    r1 = a[start + stride]
-    r2 = a[start + 2 * stride]
-    r3 = a[start + 3 * stride]
-    r4 = a[start + 4 * stride]
-    r5 = a[start + 5 * stride]
-    r6 = a[start + 6 * stride]
-    r7 = a[start + 7 * stride]
+    r1 = a[start + 1]
+    r2 = a[start + 2]
+    r3 = a[start + 3]
+    r4 = a[start + 4]
+    r5 = a[start + 5]
+    r6 = a[start + 6]
+    r7 = a[start + 7]
     m = n - n % 8
     for i in range(8, m, 8):
-        k = start + i * stride
+        k = start + i
         r0 += a[k]
-        r1 += a[k + stride]
-        r2 += a[k + 2 * stride]
-        r3 += a[k + 3 * stride]
-        r4 += a[k + 4 * stride]
-        r5 += a[k + 5 * stride]
-        r6 += a[k + 6 * stride]
-        r7 += a[k + 7 * stride]
+        r1 += a[k + 1]
+        r2 += a[k + 2]
+        r3 += a[k + 3]
+        r4 += a[k + 4]
+        r5 += a[k + 5]
+        r6 += a[k + 6]
+        r7 += a[k + 7]
     res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
     for i in range(m, n):
-        res += a[start + i * stride]
+        res += a[start + i]
     return res
 
 
 @njit(**JIT)
-def _pairwise(a, start, n, stride):
+def _pairwise(a, start, n):
     """numpy's pairwise sum (see :func:`_pairwise_sum`): its recursion (``left + right`` of the two
     halves down to blocks of 128) walked with a stack of frames, as numba's on-disk cache does not
     keep recursive functions safely."""
     if n <= 128:
-        return _pairwise_block(a, start, n, stride)
+        return _pairwise_block(a, start, n)
     fs = np.empty(64, dtype=np.int64)  # frame: first term, terms, phase (0 new, 1 left pending,
     fn = np.empty(64, dtype=np.int64)  # 2 right pending) and the left half's sum
     fp = np.empty(64, dtype=np.int64)
@@ -295,7 +313,7 @@ def _pairwise(a, start, n, stride):
                 fp[d] = 2
                 n2 = fn[d] // 2
                 n2 -= n2 % 8
-                fs[d + 1] = fs[d] + n2 * stride
+                fs[d + 1] = fs[d] + n2
                 fn[d + 1] = fn[d] - n2
                 fp[d + 1] = 0
                 d += 1
@@ -305,7 +323,7 @@ def _pairwise(a, start, n, stride):
                 d -= 1
             continue
         if fn[d] <= 128:
-            val = _pairwise_block(a, fs[d], fn[d], stride)
+            val = _pairwise_block(a, fs[d], fn[d])
             d -= 1
             have = True
             continue
@@ -316,15 +334,6 @@ def _pairwise(a, start, n, stride):
         fn[d + 1] = n2
         fp[d + 1] = 0
         d += 1
-
-
-@njit(**JIT)
-def flow_grid_sums(cnt, mass, jx, jy, ke):
-    """:func:`flow_grid` and the sums over the boxes of its ``fl`` and ``kcg`` (``np.sum``'s, in its
-    pairwise order): ``(sum fl, sum kcg, fields)``."""
-    kcg, fl, f = flow_grid(cnt, mass, jx, jy, ke)
-    m = fl.size
-    return _pairwise_sum(fl.reshape(m), 0, m, 1), _pairwise_sum(kcg.reshape(m), 0, m, 1), f
 
 
 @njit(**JIT)
@@ -367,22 +376,23 @@ def flow_modes(fx, fy, fr, cx, cy, shell, wgt, modes, norm, n, rows):
             for j in range(nr):
                 z = rows[i, j, k]
                 col[j] = z.real * z.real + z.imag * z.imag
-            p[i, k] = _pairwise_sum(col, 0, nr, 1)
+            p[i, k] = _pairwise_sum(col)
     return tr, lo, sf, p
 
 
 @njit(**JIT)
-def first_zero(c4, b_over_d):
+def first_zero(c4, b, d):
     """The ``flow`` probe's vortex length from the inverse transforms ``c4`` (4, nb) of the power sums
     (``c_uy, c_w_x, c_ux, c_w_y``): with ``c = (c_uy + c_ux) / (c_w_x + c_w_y)`` over the distances
     ``0 .. nb // 2``, the first ``r >= 1`` with ``c[r] <= 0`` linearly interpolated, ``r0 = r - 1 +
-    c[r - 1] / (c[r - 1] - c[r])``, times ``b_over_d`` (``(b, d)``: ``r0 * b / d``); NaN if none."""
+    c[r - 1] / (c[r - 1] - c[r])``, then ``r0 * b / d`` (the box side b and the diameter d); NaN if
+    none."""
     half = c4.shape[1] // 2 + 1
     prev = (c4[0, 0] + c4[2, 0]) / (c4[1, 0] + c4[3, 0])
     for r in range(1, half):
         c = (c4[0, r] + c4[2, r]) / (c4[1, r] + c4[3, r])
         if c <= 0.0:
             r0 = r - 1 + prev / (prev - c)
-            return r0 * b_over_d[0] / b_over_d[1]
+            return r0 * b / d
         prev = c
     return np.nan

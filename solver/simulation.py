@@ -699,8 +699,7 @@ class Simulation:
 
         vz = E.VZ if self.dimension == 3 else -1
         ranked = bool(getattr(self, "_ranked", False))
-        terms = kinetic_terms(self.P, self.rank, ranked, E.VX, E.VY, vz, E.IMASS)
-        return 0.5 * float(np.sum(terms))
+        return _kinetic_of(kinetic_terms(self.P, self.rank, ranked, E.VX, E.VY, vz, E.IMASS))
 
     def energy(self) -> float:
         """E = K(t) / K(0) (Luding 2002, Eq. (3))."""
@@ -719,7 +718,7 @@ class Simulation:
         cols = (E.X, E.VX, E.VY, E.IMASS, E.CC)
         rows = (self.P, self.ids, self.rank, ranked, self.I, self.ccount0, float(self.L), cols)
         pos, vel, terms, cnt, inside = read_rows(*rows, positions, velocities, energy, counts)
-        e = (0.5 * float(np.sum(terms))) / self.K0 if energy else None  # = kinetic_energy() / K0
+        e = _kinetic_of(terms) / self.K0 if energy else None  # energy(), from the terms of this pass
         return (
             pos if positions else None,
             vel if velocities else None,
@@ -866,6 +865,12 @@ class Simulation:
         self.K0 = state["K0"]
         self.equilibrated = state["equilibrated"]
         self.checkpoint_extra = {}
+
+
+def _kinetic_of(terms) -> float:
+    """K = sum m v^2 / 2 (J) from the terms ``v^2 / (1/m)`` in rank order
+    (:func:`solver.sample_kernels.kinetic_terms`): half numpy's pairwise sum of them."""
+    return 0.5 * float(np.sum(terms))
 
 
 def _morton(cx, cy):

@@ -180,6 +180,7 @@ def test_rdf_alone_sweep_eight_at_a_time_gives_the_scalar_sweeps_counts(cooled):
     ]
     for n in (1, 2, 3, 5, 9, 17):  # few disks: ranges of 1 to 16, odd cells
         cases.append((rng.uniform(0, 16.0, (n, 2)), 16.0, np.linspace(0.1, 5.0, 25)))
+    totals = []
     for x, box, edges in cases:
         x = np.ascontiguousarray(x, dtype=np.float64)
         want = nb.ckdtree_pair_counts(x, box, edges)
@@ -189,7 +190,8 @@ def test_rdf_alone_sweep_eight_at_a_time_gives_the_scalar_sweeps_counts(cooled):
                 scalar = nb._rdf_sweep(x, box, edges, k, np.empty(1), False, 0.0)[0]
                 assert np.array_equal(scalar, want)
                 assert np.array_equal(nb._rdf_alone_sweep(x, box, edges, k), want)
-    assert nb.pair_counts(np.ascontiguousarray(blobs % L), L, grid).sum() > 2 * nb.RDF_BIN_BATCH
+        totals.append(want.sum())
+    assert totals[1] > 2 * nb.RDF_BIN_BATCH  # the blobs flush batches mid-sweep
 
 
 @pytest.mark.parametrize("poly", [False, True])
