@@ -336,44 +336,12 @@ def _cluster_roots(x, L, diam, poly, f):
     # operation, d + L, d - L or d; any other image is farther than L - 2 w >= w >= the cutoff)
     rsx = np.empty(4)
     rsy = np.empty(4)
+    rdy = np.empty(4, dtype=np.int64)
     for cy in range(nc):
         row = cy * nc
-        ny = cy + 1 if cy + 1 < nc else 0
-        sy = 0.0 if cy + 1 < nc else L
-        r0 = ny * nc
         for cx in range(nc):
             c = row + cx
-            nr = 0
-            if cx + 1 < nc:
-                own_end = start[c + 2]
-            else:
-                own_end = start[c + 1]
-                rlo[nr] = start[row]
-                rhi[nr] = start[row + 1]
-                rsx[nr] = L
-                rsy[nr] = 0.0
-                nr += 1
-            lo = cx - 1
-            hi = cx + 1
-            if lo < 0:
-                rlo[nr] = start[r0 + nc - 1]
-                rhi[nr] = start[r0 + nc]
-                rsx[nr] = -L
-                rsy[nr] = sy
-                nr += 1
-                lo = 0
-            if hi >= nc:
-                rlo[nr] = start[r0]
-                rhi[nr] = start[r0 + 1]
-                rsx[nr] = L
-                rsy[nr] = sy
-                nr += 1
-                hi = nc - 1
-            rlo[nr] = start[r0 + lo]
-            rhi[nr] = start[r0 + hi + 1]
-            rsx[nr] = 0.0
-            rsy[nr] = sy
-            nr += 1
+            nr, own_end = _row_ranges(start, cx, cy, nc, 1, L, rlo, rhi, rsx, rsy, rdy)
             for a in range(start[c], start[c + 1]):
                 xa = xs[a]
                 ya = ys[a]
