@@ -468,11 +468,19 @@ def predict(P, Q, I, i, t, kind, nc, w, L, head):
                                     bp = k
                                     bpc = I[k, CC]
                 k = I[k, NXT]
-    if bp >= 0:
-        Q[i, CT] = t + best
-        I[i, CP] = bp
-        I[i, CPC] = bpc
-    return min(Q[i, CT], Q[i, XT])
+    # the candidate stored unconditionally (unchanged when none was found): with the stores in a
+    # branch numba's reference-count pruning kept an incref/decref pair of Q and I per call, four
+    # atomic operations, 1.1-1.4x of a prediction sweep (docs/performance-notes.md, session 12)
+    if bp < 0:
+        bp = I[i, CP]
+        bpc = I[i, CPC]
+        ct = Q[i, CT]
+    else:
+        ct = t + best
+    Q[i, CT] = ct
+    I[i, CP] = bp
+    I[i, CPC] = bpc
+    return min(ct, Q[i, XT])
 
 
 @njit(**JIT)
