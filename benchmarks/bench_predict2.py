@@ -42,7 +42,10 @@ import time
 from pathlib import Path
 
 import numpy as np
-from numba import njit
+from llvmlite import ir
+from numba import njit, types
+from numba.core import cgutils
+from numba.extending import intrinsic
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "benchmarks"))
@@ -54,11 +57,29 @@ CELL, NXT = E.CELL, E.NXT
 JIT = dict(cache=True, nogil=True, fastmath=False, error_model="numpy", boundscheck=False)
 
 
+@intrinsic
+def lfence(typingctx):
+    """``lfence``: later instructions start only when every earlier one has completed, so that one
+    disk's prediction does not overlap the next one's (``--serial``: latency, as in the event loop,
+    where each prediction waits for the event before it, instead of throughput)."""
+
+    def codegen(context, builder, signature, args):
+        fn = cgutils.get_or_insert_function(
+            builder.module, ir.FunctionType(ir.VoidType(), []), "llvm.x86.sse2.lfence"
+        )
+        builder.call(fn, [])
+        return context.get_dummy_value()
+
+    return types.void(), codegen
+
+
 @njit(**JIT)
-def k_predict(P, Q, I, t, nc, w, L, head, order, sweeps):
+def k_predict(P, Q, I, t, nc, w, L, head, order, sweeps, serial):
     acc = 0.0
     for _ in range(sweeps):
         for q in range(order.shape[0]):
+            if serial:
+                lfence()
             acc += E.predict(P, Q, I, order[q], t, E.FULL, nc, w, L, head)
     return acc
 
@@ -68,19 +89,58 @@ predict_inline = njit(inline="always", **JIT)(E.predict.py_func)
 
 
 @njit(**JIT)
-def k_predict_inline(P, Q, I, t, nc, w, L, head, order, sweeps):
+def k_predict_inline(P, Q, I, t, nc, w, L, head, order, sweeps, serial):
     acc = 0.0
     for _ in range(sweeps):
         for q in range(order.shape[0]):
+            if serial:
+                lfence()
             acc += predict_inline(P, Q, I, order[q], t, E.FULL, nc, w, L, head)
     return acc
 
 
+def _predict_branch_stores():
+    """``predict`` as in 47d795b: the candidate stored only when one was found (a branch), which left
+    numba an incref/decref pair of Q and I per call; None if ``predict``'s source no longer matches."""
+    import inspect
+    import textwrap
+
+    src = textwrap.dedent(inspect.getsource(E.predict.py_func))
+    src = "\n".join(line for line in src.splitlines() if not line.startswith("@njit"))
+    new = src.split("    # the candidate stored unconditionally")
+    if len(new) != 2:
+        return None
+    old = (
+        new[0]
+        + "    if bp >= 0:\n        Q[i, CT] = t + best\n        I[i, CP] = bp\n        I[i, CPC] = bpc\n"
+        + "    return min(Q[i, CT], Q[i, XT])\n"
+    )
+    ns = dict(vars(E))
+    exec(old, ns)
+    return njit(**{**JIT, "cache": False})(ns["predict"])
+
+
+predict_old = _predict_branch_stores()
+
+
+@njit(**{**JIT, "cache": False})
+def k_predict_old(P, Q, I, t, nc, w, L, head, order, sweeps, serial):
+    acc = 0.0
+    for _ in range(sweeps):
+        for q in range(order.shape[0]):
+            if serial:
+                lfence()
+            acc += predict_old(P, Q, I, order[q], t, E.FULL, nc, w, L, head)
+    return acc
+
+
 @njit(**JIT)
-def k_walk(P, I, nc, head, order, sweeps):
+def k_walk(P, I, nc, head, order, sweeps, serial):
     acc = 0
     for _ in range(sweeps):
         for q in range(order.shape[0]):
+            if serial:
+                lfence()
             i = order[q]
             c = I[i, CELL]
             cx = c % nc
@@ -106,10 +166,12 @@ def k_walk(P, I, nc, head, order, sweeps):
 
 
 @njit(**JIT)
-def k_walk_rows(P, I, nc, L, head, order, sweeps):
+def k_walk_rows(P, I, nc, L, head, order, sweeps, serial):
     ax = ay = avx = avy = atl = ar = 0.0
     for _ in range(sweeps):
         for q in range(order.shape[0]):
+            if serial:
+                lfence()
             i = order[q]
             c = I[i, CELL]
             cx = c % nc
@@ -202,13 +264,15 @@ def gather(P, I, nc, L, head, order):
 
 
 @njit(**JIT)
-def k_arith(cand, own, start, t, sweeps, stats):
+def k_arith(cand, own, start, t, sweeps, stats, serial):
     """predict's pair arithmetic and branches on the gathered candidates; ``stats`` (if len >= 4):
     candidates with b < 0, passing the pre-test, with disc > 0, running-best updates."""
     acc = 0.0
     count = stats.shape[0] >= 4
     for _ in range(sweeps):
         for q in range(own.shape[0]):
+            if serial:
+                lfence()
             dtl = t - own[q, TL]
             xi = own[q, X] + own[q, VX] * dtl
             yi = own[q, Y] + own[q, VY] * dtl
@@ -250,11 +314,13 @@ def k_arith(cand, own, start, t, sweeps, stats):
 
 
 @njit(**JIT)
-def k_arith_select(cand, own, start, t, sweeps):
+def k_arith_select(cand, own, start, t, sweeps, serial):
     """The same arithmetic with every candidate's s computed and the tests as selects (no branches)."""
     acc = 0.0
     for _ in range(sweeps):
         for q in range(own.shape[0]):
+            if serial:
+                lfence()
             dtl = t - own[q, TL]
             xi = own[q, X] + own[q, VX] * dtl
             yi = own[q, Y] + own[q, VY] * dtl
@@ -283,12 +349,14 @@ def k_arith_select(cand, own, start, t, sweeps):
 
 
 @njit(**JIT)
-def k_fused(P, I, t, nc, L, head, order, sweeps, select):
+def k_fused(P, I, t, nc, L, head, order, sweeps, select, serial):
     """The walk, the row loads and the pair arithmetic in one loop, as in ``predict`` without the
     crossing time and the stores (inlined: no call); ``select``: the tests as selects, no branches."""
     acc = 0.0
     for _ in range(sweeps):
         for q in range(order.shape[0]):
+            if serial:
+                lfence()
             i = order[q]
             c = I[i, CELL]
             cx = c % nc
@@ -370,29 +438,31 @@ def frozen(sim):
     return sim.P, sim.Q.copy(), sim.I.copy(), sim.head, sim.nc, sim.w, sim.L, t
 
 
-KERNELS = ("predict", "inlined", "fused", "fused-sel", "walk", "walk+rows", "arith", "arith-sel")
+KERNELS = ("predict", "47d795b", "inlined", "fused", "fused-sel", "walk", "walk+rows", "arith", "arith-sel")
 
 
-def time_kernel(name, st, order, g, sweeps):
+def time_kernel(name, st, order, g, sweeps, serial=False):
     P, Q, I, head, nc, w, L, t = st
     cand, own, start = g
     c = time.process_time()
     if name == "predict":
-        k_predict(P, Q, I, t, nc, w, L, head, order, sweeps)
+        k_predict(P, Q, I, t, nc, w, L, head, order, sweeps, serial)
     elif name == "walk":
-        k_walk(P, I, nc, head, order, sweeps)
+        k_walk(P, I, nc, head, order, sweeps, serial)
     elif name == "walk+rows":
-        k_walk_rows(P, I, nc, L, head, order, sweeps)
+        k_walk_rows(P, I, nc, L, head, order, sweeps, serial)
+    elif name == "47d795b":
+        k_predict_old(P, Q, I, t, nc, w, L, head, order, sweeps, serial)
     elif name == "inlined":
-        k_predict_inline(P, Q, I, t, nc, w, L, head, order, sweeps)
+        k_predict_inline(P, Q, I, t, nc, w, L, head, order, sweeps, serial)
     elif name == "fused":
-        k_fused(P, I, t, nc, L, head, order, sweeps, False)
+        k_fused(P, I, t, nc, L, head, order, sweeps, False, serial)
     elif name == "fused-sel":
-        k_fused(P, I, t, nc, L, head, order, sweeps, True)
+        k_fused(P, I, t, nc, L, head, order, sweeps, True, serial)
     elif name == "arith":
-        k_arith(cand, own, start, t, sweeps, np.zeros(0, dtype=np.int64))
+        k_arith(cand, own, start, t, sweeps, np.zeros(0, dtype=np.int64), serial)
     else:
-        k_arith_select(cand, own, start, t, sweeps)
+        k_arith_select(cand, own, start, t, sweeps, serial)
     return (time.process_time() - c) / (sweeps * order.shape[0]) * 1e9
 
 
@@ -404,6 +474,9 @@ def main(argv=None) -> int:
     ap.add_argument("--cache", type=Path, default=Path.home() / ".cache" / "coolgas-profile")
     ap.add_argument("--orders", default="row,random", help="prediction orders (row, random)")
     ap.add_argument("--no-luding", action="store_true", help="the homogeneous state only")
+    ap.add_argument(
+        "--serial", action="store_true", help="an lfence between two disks' predictions (latency)"
+    )
     ap.add_argument("--json", action="store_true", help="print one JSON document")
     a = ap.parse_args(argv)
     log = (
@@ -436,18 +509,18 @@ def main(argv=None) -> int:
             )
             g = gather(st[0], st[2], st[4], st[6], st[3], order)
             stats = np.zeros(4, dtype=np.int64)
-            k_arith(g[0], g[1], g[2], st[7], 1, stats)
+            k_arith(g[0], g[1], g[2], st[7], 1, stats, False)
             cases.append(
                 dict(state=label, order=o, st=st, ord=order, g=g, stats=stats, t={k: [] for k in KERNELS})
             )
     sweeps = max(1, int(a.work / states[0][1].P.shape[0]))
     for c in cases:  # compile / load every kernel, warm the caches
         for k in KERNELS:
-            time_kernel(k, c["st"], c["ord"], c["g"], 1)
+            time_kernel(k, c["st"], c["ord"], c["g"], 1, a.serial)
     for rnd in range(a.rounds):
         for c in cases:
             for k in KERNELS:
-                c["t"][k].append(time_kernel(k, c["st"], c["ord"], c["g"], sweeps))
+                c["t"][k].append(time_kernel(k, c["st"], c["ord"], c["g"], sweeps, a.serial))
         log(f"round {rnd + 1}/{a.rounds} done")
 
     rows = []
@@ -471,9 +544,10 @@ def main(argv=None) -> int:
             )
         )
     if a.json:
-        print(json.dumps(dict(n=a.n, rounds=a.rounds, sweeps=sweeps, rows=rows), indent=1))
+        print(json.dumps(dict(n=a.n, rounds=a.rounds, sweeps=sweeps, serial=a.serial, rows=rows), indent=1))
         return 0
-    print(f"N = {a.n}, {a.rounds} rounds, {sweeps} sweeps per timing; ns per predicted disk (median)")
+    mode = "serial (lfence between disks)" if a.serial else "overlapping"
+    print(f"N = {a.n}, {a.rounds} rounds, {sweeps} sweeps per timing, {mode}; ns per predicted disk (median)")
     hdr = f"{'state':<17} {'order':<6} {'cand':>5} {'b<0':>5} {'pre':>5} {'disc':>5} {'upd':>4}"
     print(hdr + "".join(f" {k:>9}" for k in KERNELS))
     for r in rows:

@@ -359,7 +359,7 @@ def build_cells(P, I, nc, w, head):
 FULL = 0  # 'kind' argument of predict: scan all 9 neighbour cells
 
 
-@njit(**JIT)
+@njit(inline="always", **JIT)
 def predict(P, Q, I, i, t, kind, nc, w, L, head):
     """Earliest event of particle i after time t: its next cell crossing and its collision candidate.
 
@@ -368,6 +368,11 @@ def predict(P, Q, I, i, t, kind, nc, w, L, head):
     valid (a crossing changes no velocity). The candidate is searched without the crossing time as
     horizon for that reason. One monolithic function on purpose: calls between jitted functions that
     pass arrays cost reference counting per array, which showed up as a 2.5x slowdown.
+
+    Inlined by numba into its callers (``inline="always"``: the event loop holds four copies, one per
+    call site, and compiles in about 1.6x the time): a call cost 15-25 % of a prediction, the
+    arguments (four arrays of nine words each) and no specialisation on ``kind = FULL``
+    (``benchmarks/bench_predict2.py``; docs/performance-notes.md, session 12).
     """
     c = I[i, CELL]
     cx = c % nc
