@@ -4,6 +4,7 @@
 
     python benchmarks/bench_predict2.py                      # N = 1e4 states, 5 interleaved rounds
     python benchmarks/bench_predict2.py --n 99856 --rounds 3  # the campaign's N (states made once, long)
+    python benchmarks/bench_predict2.py --serial --orders random   # the tables of the notes
     python benchmarks/bench_predict2.py --json
 
 States: the cached ``jobs/luding2002.toml`` states of ``benchmarks/profile_workload.py`` (r = 0.9 and
@@ -15,6 +16,10 @@ kernels that do a growing part of the work:
 
 - ``predict``: ``solver.engine.predict`` itself (crossing time, the 9-cell walk, the pair arithmetic
   and its branches, the stores);
+- ``47d795b``: the prediction as it was in 47d795b (not inlined, the candidate stored in a branch);
+- ``inlined``: ``predict`` inlined by numba into the sweep (no call);
+- ``fused``: the walk, the row loads and the pair arithmetic in one loop, without the crossing time
+  and the stores; ``fused-sel``: the same with the tests as selects;
 - ``walk``: the cell of i, the 9 cell heads and the list walk ``k = I[k, NXT]``, summing the ids;
 - ``walk+rows``: the walk and the six loads of each candidate's P row (x, y, vx, vy, tl, radius),
   summed per column, no pair arithmetic;
@@ -25,9 +30,11 @@ kernels that do a growing part of the work:
   the tests as selects), so ``arith - arith-sel`` bounds what the branches cost.
 
 CPU time (``time.process_time``) per full prediction of all N disks, as ns per disk, the median of
-interleaved rounds (every kernel once per state per round). Also per state: the mean candidates per
-prediction (other disks in the 9 cells) and the shares of candidates passing ``b < 0``, the pre-test
-and ``disc > 0``, and the running-best updates per prediction. Timings are ratios on a shared machine:
+interleaved rounds (every kernel once per state per round); ``--serial`` puts an ``lfence`` between
+two disks (latency, as in the event loop, instead of throughput: without it one disk's prediction
+overlaps the next one's). Also per state: the mean candidates per prediction (other disks in the
+9 cells), the shares of candidates passing ``b < 0``, the pre-test and ``disc > 0``, and the
+running-best updates per prediction. Timings are ratios on a shared machine:
 compare kernels within a row, not rows across runs. Not a test: pytest does not collect it.
 """
 
