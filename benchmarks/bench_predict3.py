@@ -9,7 +9,8 @@ collisions per sphere after set-up), one full prediction of every sphere, in row
 Morton-sorted rows: neighbours nearby in memory) and in a random order (as events come), timed in
 process CPU time per prediction, for
 
-- ``predict3``: the production :func:`solver.engine.predict3` (``FULL``: the crossing and 27 cells);
+- ``predict3``: the one-pass prediction (``FULL``: the crossing and 27 cells),
+  :func:`solver.engine.predict3_scalar` (:func:`solver.engine.predict3` in trees without it);
 - ``walk``: the same 27-cell walk (cell of i, the wrapped neighbour cells and their images, head ->
   ``I[k, NXT]`` -> ...), summing the candidates' ids and images, nothing of their rows read;
 - ``walk+rows``: the walk plus the loads of every candidate's row that the pair test reads (x, y, z,
@@ -23,7 +24,8 @@ process CPU time per prediction, for
 
 The variants run interleaved, round after round; the medians over the rounds are printed (and every
 round with ``--verbose``). Also counts per prediction: candidates scanned, pairs with b < 0, pairs
-past the cut, pairs with disc > 0, pairs with b < 0 and disc > 0 before the cut. Not a test: pytest does not collect it.
+past the cut, pairs with disc > 0, pairs with b < 0 and disc > 0 before the cut. Not a test:
+pytest does not collect it.
 """
 
 from __future__ import annotations
@@ -46,11 +48,15 @@ CHUNK = 512
 NG = 12
 
 
+#: the one-pass prediction (predict3 itself in trees without predict3_scalar)
+_SCALAR = getattr(E, "predict3_scalar", E.predict3)
+
+
 @njit(**JIT)
 def _all_predict3(P, Q, I, order, nc, w, L, head):
     s = 0.0
     for q in range(order.shape[0]):
-        s += E.predict3(P, Q, I, order[q], 0.0, E.FULL, nc, w, L, head)
+        s += _SCALAR(P, Q, I, order[q], 0.0, E.FULL, nc, w, L, head)
     return s
 
 
@@ -329,6 +335,82 @@ def _time_arith(sim, order, counts=None):
     return cpu, acc
 
 
+def _one(n, a):
+    lanes = _lanes_kernel()
+    sim = _state(n, a.packing_fraction, a.equilibrate, a.seed)
+    P, Q, I, nc, w, L, head = sim.P, sim.Q, sim.I, sim.nc, sim.w, sim.L, sim.head
+    orders = {"row": np.arange(n, dtype=np.int64), "random": np.random.default_rng(7).permutation(n)}
+    counts = np.zeros(5, dtype=np.int64)
+    _time_arith(sim, orders["row"], counts)
+    rec = {
+        "n": n,
+        "nu": a.packing_fraction,
+        "nc": nc,
+        "per_prediction": {
+            "candidates": counts[0] / n,
+            "b<0": counts[1] / n,
+            "past_cut": counts[2] / n,
+            "disc>0": counts[3] / n,
+            "b<0,disc>0": counts[4] / n,
+        },
+    }
+    if lanes is not None:  # the same events as the production prediction
+        Q0, I0 = Q.copy(), I.copy()
+        _all_predict3(P, Q0, I0, orders["random"], nc, w, L, head)
+        Q1, I1 = Q.copy(), I.copy()
+        lanes(P, Q1, I1, orders["random"], nc, w, L, head)
+        if not (np.array_equal(Q0, Q1) and np.array_equal(I0, I1)):
+            raise SystemExit("bench_predict3: predict3_lanes differs from predict3")
+    variants = {
+        "predict3": lambda o: _all_predict3(P, Q, I, o, nc, w, L, head),
+        "walk": lambda o: _all_walk(P, I, o, nc, w, L, head, False),
+        "walk+rows": lambda o: _all_walk(P, I, o, nc, w, L, head, True),
+    }
+    if lanes is not None:
+        variants["lanes"] = lambda o: lanes(P, Q, I, o, nc, w, L, head)
+    for f in variants.values():  # compile
+        f(orders["row"][:10])
+    _time_arith(sim, orders["row"][: 2 * CHUNK])
+    times = {(v, o): [] for v in list(variants) + ["arith"] for o in orders}
+    for r in range(a.rounds):
+        for oname, order in orders.items():
+            for v, f in variants.items():
+                c = time.process_time()
+                for _ in range(a.sweeps):
+                    f(order)
+                times[(v, oname)].append((time.process_time() - c) / (a.sweeps * n) * 1e9)
+            cpu = 0.0
+            for _ in range(a.sweeps):
+                cpu += _time_arith(sim, order)[0]
+            times[("arith", oname)].append(cpu / (a.sweeps * n) * 1e9)
+        if a.verbose:
+            print(
+                f"N = {n} round {r + 1}: "
+                + ", ".join(f"{v} {o} {t[-1]:.0f}" for (v, o), t in times.items())
+                + " ns",
+                flush=True,
+            )
+    rec["ns_per_prediction"] = {f"{v} {o}": statistics.median(t) for (v, o), t in times.items()}
+    rec["rounds"] = {f"{v} {o}": [round(x, 1) for x in t] for (v, o), t in times.items()}
+    if not a.json:
+        pp = rec["per_prediction"]
+        print(
+            f"N = {n}, nu = {a.packing_fraction}, {nc}^3 cells: per prediction {pp['candidates']:.2f} "
+            f"candidates, {pp['b<0']:.2f} with b < 0, {pp['past_cut']:.2f} past the cut, "
+            f"{pp['disc>0']:.2f} with disc > 0 ({pp['b<0,disc>0']:.2f} with b < 0 and disc > 0 before "
+            "the cut)"
+        )
+        for o in orders:
+            print(
+                f"  {o:6s} order: "
+                + ", ".join(
+                    f"{v} {rec['ns_per_prediction'][f'{v} {o}']:.0f}" for v in list(variants) + ["arith"]
+                )
+                + " ns per prediction (CPU, median of rounds)"
+            )
+    return rec
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--n", type=int, nargs="+", default=[10_000, 100_000])
@@ -340,80 +422,7 @@ def main(argv=None):
     ap.add_argument("--verbose", action="store_true")
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args(argv)
-    lanes = _lanes_kernel()
-    out = []
-    for n in a.n:
-        sim = _state(n, a.packing_fraction, a.equilibrate, a.seed)
-        P, Q, I, nc, w, L, head = sim.P, sim.Q, sim.I, sim.nc, sim.w, sim.L, sim.head
-        orders = {"row": np.arange(n, dtype=np.int64), "random": np.random.default_rng(7).permutation(n)}
-        counts = np.zeros(5, dtype=np.int64)
-        _time_arith(sim, orders["row"], counts)
-        rec = {
-            "n": n,
-            "nu": a.packing_fraction,
-            "nc": nc,
-            "per_prediction": {
-                "candidates": counts[0] / n,
-                "b<0": counts[1] / n,
-                "past_cut": counts[2] / n,
-                "disc>0": counts[3] / n,
-                "b<0,disc>0": counts[4] / n,
-            },
-        }
-        if lanes is not None:  # the same events as the production prediction
-            Q0, I0 = Q.copy(), I.copy()
-            _all_predict3(P, Q0, I0, orders["random"], nc, w, L, head)
-            Q1, I1 = Q.copy(), I.copy()
-            lanes(P, Q1, I1, orders["random"], nc, w, L, head)
-            if not (np.array_equal(Q0, Q1) and np.array_equal(I0, I1)):
-                raise SystemExit("bench_predict3: predict3_lanes differs from predict3")
-        variants = {
-            "predict3": lambda o: _all_predict3(P, Q, I, o, nc, w, L, head),
-            "walk": lambda o: _all_walk(P, I, o, nc, w, L, head, False),
-            "walk+rows": lambda o: _all_walk(P, I, o, nc, w, L, head, True),
-        }
-        if lanes is not None:
-            variants["lanes"] = lambda o: lanes(P, Q, I, o, nc, w, L, head)
-        for f in variants.values():  # compile
-            f(orders["row"][:10])
-        _time_arith(sim, orders["row"][: 2 * CHUNK])
-        times = {(v, o): [] for v in list(variants) + ["arith"] for o in orders}
-        for r in range(a.rounds):
-            for oname, order in orders.items():
-                for v, f in variants.items():
-                    c = time.process_time()
-                    for _ in range(a.sweeps):
-                        f(order)
-                    times[(v, oname)].append((time.process_time() - c) / (a.sweeps * n) * 1e9)
-                cpu = 0.0
-                for _ in range(a.sweeps):
-                    cpu += _time_arith(sim, order)[0]
-                times[("arith", oname)].append(cpu / (a.sweeps * n) * 1e9)
-            if a.verbose:
-                print(
-                    f"N = {n} round {r + 1}: "
-                    + ", ".join(f"{v} {o} {t[-1]:.0f}" for (v, o), t in times.items())
-                    + " ns",
-                    flush=True,
-                )
-        rec["ns_per_prediction"] = {f"{v} {o}": statistics.median(t) for (v, o), t in times.items()}
-        rec["rounds"] = {f"{v} {o}": [round(x, 1) for x in t] for (v, o), t in times.items()}
-        out.append(rec)
-        if not a.json:
-            pp = rec["per_prediction"]
-            print(
-                f"N = {n}, nu = {a.packing_fraction}, {nc}^3 cells: per prediction {pp['candidates']:.2f} "
-                f"candidates, {pp['b<0']:.2f} with b < 0, {pp['past_cut']:.2f} past the cut, "
-                f"{pp['disc>0']:.2f} with disc > 0 ({pp['b<0,disc>0']:.2f} with b < 0 and disc > 0 before the cut)"
-            )
-            for o in orders:
-                print(
-                    f"  {o:6s} order: "
-                    + ", ".join(
-                        f"{v} {rec['ns_per_prediction'][f'{v} {o}']:.0f}" for v in list(variants) + ["arith"]
-                    )
-                    + " ns per prediction (CPU, median of rounds)"
-                )
+    out = [_one(n, a) for n in a.n]
     if a.json:
         print(json.dumps(out, indent=1))
 
