@@ -63,12 +63,11 @@ import math
 
 import numpy as np
 from llvmlite import ir
-from numba import carray, njit, types
+from numba import njit, types
 from numba.core import cgutils
 from numba.extending import intrinsic
 
 from solver.jitconf import JIT
-from solver.neighbours import _compiles_avx512
 
 # Columns of P (float64 row of 64 bytes per particle: the state)
 X, Y, VX, VY, TL, RAD, IMASS, TLAST = range(8)
@@ -568,16 +567,57 @@ def image_shift(P, i, j, L):
 # ----------------------------------------------------------------------------------------------
 # 3D geometry: the siblings of predict, move_to, collide/image_shift and the cell crossing
 # ----------------------------------------------------------------------------------------------
+@intrinsic
+def prefetch_row3(typingctx, arr, idx):
+    """Hint the CPU to fetch both cache lines of the 3D row ``arr[idx]`` (C-contiguous float64 rows of
+    NCOL3 = 10 columns, 80 bytes: always two lines), its first and its last byte.
+
+    ``llvm.prefetch`` as :func:`prefetch`: no effect on results. Used by :func:`predict3`."""
+    if not isinstance(arr, types.Array) or arr.ndim != 2 or not isinstance(idx, types.Integer):
+        return None
+    sig = types.void(arr, idx)
+
+    def codegen(context, builder, signature, args):
+        aryty, idxty = signature.args
+        ary = context.make_array(aryty)(context, builder, args[0])
+        inds = [context.cast(builder, args[1], idxty, types.intp), context.get_constant(types.intp, 0)]
+        ptr = cgutils.get_item_pointer2(
+            context,
+            builder,
+            data=ary.data,
+            shape=cgutils.unpack_tuple(builder, ary.shape),
+            strides=cgutils.unpack_tuple(builder, ary.strides),
+            layout=aryty.layout,
+            inds=inds,
+            wraparound=False,
+            boundscheck=False,
+        )
+        i8p = ir.IntType(8).as_pointer()
+        i32 = ir.IntType(32)
+        fnty = ir.FunctionType(ir.VoidType(), [i8p, i32, i32, i32])
+        fn = cgutils.get_or_insert_function(builder.module, fnty, "llvm.prefetch.p0")
+        first = builder.bitcast(ptr, i8p)
+        for off in (0, 8 * NCOL3 - 1):
+            at = builder.gep(first, [ir.Constant(ir.IntType(64), off)])
+            builder.call(fn, [at, ir.Constant(i32, 0), ir.Constant(i32, 3), ir.Constant(i32, 1)])
+        return context.get_dummy_value()
+
+    return sig, codegen
+
+
 @njit(**JIT)
-def predict3_scalar(P, Q, I, i, t, kind, nc, w, L, head):
+def predict3(P, Q, I, i, t, kind, nc, w, L, head):
     """:func:`predict` for spheres: the next crossing of one of the cell's six faces and the earliest
     contact with a sphere of the 27 neighbour cells (after a crossing, ``kind``, only the 9 cells of
-    the newly neighbouring layer, if the stored candidate is still valid). One pass, one pair at a
-    time (:func:`predict3` without AVX-512, and :func:`predict3_lanes` beyond ``P3_CAP`` candidates).
+    the newly neighbouring layer, if the stored candidate is still valid).
 
     Contact of spheres i, k (sigma = r_i + r_k) at the smallest s >= 0 with
     ``|dr + dv s| = sigma``: ``s = (-b - sqrt(b^2 - v^2 (dr^2 - sigma^2))) / v^2``, b = dr.dv < 0,
     written as ``(dr^2 - sigma^2) / (-b + sqrt(...))`` (no cancellation), as in 2D.
+
+    Before the walk, the rows of the first sphere of every cell to scan are prefetched
+    (:func:`prefetch_row3`): the walk's loads wait behind its branches (empty cell or not, b < 0),
+    the prefetches do not (docs/performance-notes.md, session 12). Results do not depend on it.
     """
     c = I[i, CELL]
     nc2 = nc * nc
@@ -652,6 +692,30 @@ def predict3_scalar(P, Q, I, i, t, kind, nc, w, L, head):
         I[i, CP] = -1
         I[i, CPC] = 0
     ri = P[i, RAD]
+    # the first sphere of every cell to scan: its rows on their way before the walk needs them (the
+    # walk's loads wait behind its branches; an empty cell prefetches row 0)
+    for nz in range(z0, z1 + 1):
+        mz = nz
+        if mz < 0:
+            mz += nc
+        elif mz >= nc:
+            mz -= nc
+        for ny in range(y0, y1 + 1):
+            my = ny
+            if my < 0:
+                my += nc
+            elif my >= nc:
+                my -= nc
+            row = (mz * nc + my) * nc
+            for nx in range(x0, x1 + 1):
+                mx = nx
+                if mx < 0:
+                    mx += nc
+                elif mx >= nc:
+                    mx -= nc
+                k = max(head[row + mx], 0)
+                prefetch_row3(P, k)
+                prefetch(I, k)
     bp = -1
     bpc = 0
     for nz in range(z0, z1 + 1):
@@ -715,288 +779,6 @@ def predict3_scalar(P, Q, I, i, t, kind, nc, w, L, head):
         I[i, CP] = bp
         I[i, CPC] = bpc
     return min(Q[i, CT], Q[i, XT])
-
-
-# ----- 3D prediction, two passes: the walk gathers, eight lanes compute, one scalar pass decides -----
-#: Candidates one :func:`predict3_lanes` buffers (27 cells hold 12-14 spheres at nu = 0.25, about 27
-#: at 0.5); a neighbourhood holding more is predicted by :func:`predict3_scalar`.
-P3_CAP = 64
-#: rows of the float buffer: dx, dy, dz, dvx, dvy, dvz, sigma (scan order), then b, dist, disc
-#: (packed: the pairs with b < 0 and disc > 0)
-P3_ROWS = 10
-
-_P3_F64X8 = ir.VectorType(ir.DoubleType(), 8)
-_P3_I64X8 = ir.VectorType(ir.IntType(64), 8)
-_P3_I1X8 = ir.VectorType(ir.IntType(1), 8)
-
-
-def _p3_splat8(builder, value, vty):
-    """``value`` in the eight lanes of ``vty``."""
-    i32 = ir.IntType(32)
-    one = builder.insert_element(ir.Constant(vty, ir.Undefined), value, ir.Constant(i32, 0))
-    zeros = ir.Constant(ir.VectorType(i32, 8), [0] * 8)
-    return builder.shuffle_vector(one, ir.Constant(vty, ir.Undefined), zeros)
-
-
-def _p3_stack(ety, count):
-    def codegen(context, builder, signature, args):
-        buf = cgutils.alloca_once(builder, ir.ArrayType(ety, count))  # in the entry block: once per call
-        return builder.bitcast(buf, ety.as_pointer())
-
-    return codegen
-
-
-@intrinsic
-def _p3_fbuf(typingctx):
-    """A stack buffer of ``P3_ROWS * P3_CAP`` float64 (uninitialised) for :func:`predict3_lanes`."""
-    return types.CPointer(types.float64)(), _p3_stack(ir.DoubleType(), P3_ROWS * P3_CAP)
-
-
-@intrinsic
-def _p3_kbuf(typingctx):
-    """A stack buffer of ``2 * P3_CAP`` int64 (uninitialised): candidate ids, then the packed ones."""
-    return types.CPointer(types.int64)(), _p3_stack(ir.IntType(64), 2 * P3_CAP)
-
-
-@intrinsic
-def _p3_pack8(typingctx, fb, kb, m0, nl, c):
-    """Eight candidates ``m0 .. m0 + min(nl, 8) - 1`` of the buffers of :func:`predict3_lanes`:
-    ``b = (dx dvx + dy dvy) + dz dvz``, ``dist = ((dx dx + dy dy) + dz dz) - sigma sigma``,
-    ``disc = b b - ((dvx dvx + dvy dvy) + dvz dvz) dist``, the operations of :func:`predict3_scalar`
-    lane by lane (no fused multiply-add: the same bits); the lanes with ``b < 0`` and ``disc > 0``
-    packed in order (``llvm.masked.compressstore``) from ``c`` on into rows 7-9 (b, dist, disc) and
-    their ids into the second id row; returns the new ``c``. Lanes beyond ``nl`` are not read."""
-
-    def codegen(context, builder, signature, args):
-        fp, kp, m0, nl, c = args
-        i32 = ir.IntType(32)
-        i64 = ir.IntType(64)
-        f64p = _P3_F64X8.as_pointer()
-        lanes = builder.icmp_unsigned(
-            "<", ir.Constant(_P3_I64X8, list(range(8))), _p3_splat8(builder, nl, _P3_I64X8)
-        )
-        mod = builder.module
-        fload = cgutils.get_or_insert_function(
-            mod,
-            ir.FunctionType(_P3_F64X8, [f64p, i32, _P3_I1X8, _P3_F64X8]),
-            "llvm.masked.load.v8f64.p0v8f64",
-        )
-        kload = cgutils.get_or_insert_function(
-            mod,
-            ir.FunctionType(_P3_I64X8, [_P3_I64X8.as_pointer(), i32, _P3_I1X8, _P3_I64X8]),
-            "llvm.masked.load.v8i64.p0v8i64",
-        )
-        fstore = cgutils.get_or_insert_function(
-            mod,
-            ir.FunctionType(ir.VoidType(), [_P3_F64X8, ir.DoubleType().as_pointer(), _P3_I1X8]),
-            "llvm.masked.compressstore.v8f64",
-        )
-        kstore = cgutils.get_or_insert_function(
-            mod,
-            ir.FunctionType(ir.VoidType(), [_P3_I64X8, i64.as_pointer(), _P3_I1X8]),
-            "llvm.masked.compressstore.v8i64",
-        )
-        zero = ir.Constant(_P3_F64X8, [0.0] * 8)
-        al = ir.Constant(i32, 8)
-
-        def row(r):
-            p = builder.gep(fp, [builder.add(ir.Constant(i64, r * P3_CAP), m0)])
-            return builder.call(fload, [builder.bitcast(p, f64p), al, lanes, zero])
-
-        dx, dy, dz, dvx, dvy, dvz, sig = (row(r) for r in range(7))
-        fm = builder.fmul
-        fa = builder.fadd
-        b = fa(fa(fm(dx, dvx), fm(dy, dvy)), fm(dz, dvz))
-        dist = builder.fsub(fa(fa(fm(dx, dx), fm(dy, dy)), fm(dz, dz)), fm(sig, sig))
-        v2 = fa(fa(fm(dvx, dvx), fm(dvy, dvy)), fm(dvz, dvz))
-        disc = builder.fsub(fm(b, b), fm(v2, dist))
-        keep = builder.and_(
-            builder.and_(builder.fcmp_ordered("<", b, zero), builder.fcmp_ordered(">", disc, zero)), lanes
-        )
-        for r, v in ((7, b), (8, dist), (9, disc)):
-            builder.call(fstore, [v, builder.gep(fp, [builder.add(ir.Constant(i64, r * P3_CAP), c)]), keep])
-        kp0 = builder.bitcast(builder.gep(kp, [m0]), _P3_I64X8.as_pointer())
-        ks = builder.call(kload, [kp0, al, lanes, ir.Constant(_P3_I64X8, [0] * 8)])
-        builder.call(kstore, [ks, builder.gep(kp, [builder.add(ir.Constant(i64, P3_CAP), c)]), keep])
-        i8 = ir.IntType(8)
-        popcount = cgutils.get_or_insert_function(mod, ir.FunctionType(i8, [i8]), "llvm.ctpop.i8")
-        return builder.add(c, builder.zext(builder.call(popcount, [builder.bitcast(keep, i8)]), i64))
-
-    return types.int64(fb, kb, m0, nl, c), codegen
-
-
-@njit(**JIT)
-def predict3_lanes(P, Q, I, i, t, kind, nc, w, L, head):
-    """:func:`predict3_scalar` in two passes, with the same result bit for bit: the walk of the same
-    cells in the same order writes each candidate's ``dx, dy, dz, dvx, dvy, dvz, sigma`` (the scalar
-    code's expressions) into a stack buffer; eight candidates at a time get ``b, dist, disc``
-    (:func:`_p3_pack8`, the scalar operations lane by lane) and those with ``b < 0`` and
-    ``disc > 0`` are packed in scan order; one scalar pass over them applies the scalar code's
-    remaining tests (``dist < -2 b best`` with the running best, ``s < best``; the tests it skips
-    are the ones that do not depend on ``best``), so the same candidate wins with the same time.
-    More than ``P3_CAP`` candidates: :func:`predict3_scalar` (nothing written before)."""
-    c = I[i, CELL]
-    nc2 = nc * nc
-    cx = c % nc
-    cy = (c // nc) % nc
-    cz = c // nc2
-    dtl = t - P[i, TL]
-    xi = P[i, X] + P[i, VX] * dtl
-    yi = P[i, Y] + P[i, VY] * dtl
-    zi = P[i, Z] + P[i, VZ] * dtl
-    vxi = P[i, VX]
-    vyi = P[i, VY]
-    vzi = P[i, VZ]
-    # --- cells to scan (read only: the scalar fallback must find I and Q as they were)
-    x0 = cx - 1
-    x1 = cx + 1
-    y0 = cy - 1
-    y1 = cy + 1
-    z0 = cz - 1
-    z1 = cz + 1
-    j = I[i, CP]
-    keep = kind != FULL and nc >= 4 and j >= 0 and I[j, CC] == I[i, CPC]
-    if keep:
-        if kind == CROSS_XP:
-            x0 = x1
-        elif kind == CROSS_XM:
-            x1 = x0
-        elif kind == CROSS_YP:
-            y0 = y1
-        elif kind == CROSS_YM:
-            y1 = y0
-        elif kind == CROSS_ZP:
-            z0 = z1
-        else:
-            z1 = z0
-    ri = P[i, RAD]
-    fb = _p3_fbuf()
-    kb = _p3_kbuf()
-    F = carray(fb, (P3_ROWS, P3_CAP))
-    K = carray(kb, (2, P3_CAP))
-    m = 0
-    for nz in range(z0, z1 + 1):
-        sz = 0.0
-        mz = nz
-        if mz < 0:
-            mz += nc
-            sz = -L
-        elif mz >= nc:
-            mz -= nc
-            sz = L
-        for ny in range(y0, y1 + 1):
-            sy = 0.0
-            my = ny
-            if my < 0:
-                my += nc
-                sy = -L
-            elif my >= nc:
-                my -= nc
-                sy = L
-            row = (mz * nc + my) * nc
-            for nx in range(x0, x1 + 1):
-                sx = 0.0
-                mx = nx
-                if mx < 0:
-                    mx += nc
-                    sx = -L
-                elif mx >= nc:
-                    mx -= nc
-                    sx = L
-                k = head[row + mx]
-                while k >= 0:
-                    if k != i:
-                        if m < P3_CAP:
-                            dtk = t - P[k, TL]
-                            F[0, m] = P[k, X] + P[k, VX] * dtk + sx - xi
-                            F[1, m] = P[k, Y] + P[k, VY] * dtk + sy - yi
-                            F[2, m] = P[k, Z] + P[k, VZ] * dtk + sz - zi
-                            F[3, m] = P[k, VX] - vxi
-                            F[4, m] = P[k, VY] - vyi
-                            F[5, m] = P[k, VZ] - vzi
-                            F[6, m] = ri + P[k, RAD]
-                            K[0, m] = k
-                        m += 1
-                    k = I[k, NXT]
-    if m > P3_CAP:
-        return predict3_scalar(P, Q, I, i, t, kind, nc, w, L, head)
-    # --- cell crossing
-    tx = math.inf
-    kx = NO_EVENT
-    if vxi > 0.0:
-        tx = ((cx + 1) * w - xi) / vxi
-        kx = CROSS_XP
-    elif vxi < 0.0:
-        tx = (cx * w - xi) / vxi
-        kx = CROSS_XM
-    if vyi > 0.0:
-        s = ((cy + 1) * w - yi) / vyi
-        if s < tx:
-            tx = s
-            kx = CROSS_YP
-    elif vyi < 0.0:
-        s = (cy * w - yi) / vyi
-        if s < tx:
-            tx = s
-            kx = CROSS_YM
-    if vzi > 0.0:
-        s = ((cz + 1) * w - zi) / vzi
-        if s < tx:
-            tx = s
-            kx = CROSS_ZP
-    elif vzi < 0.0:
-        s = (cz * w - zi) / vzi
-        if s < tx:
-            tx = s
-            kx = CROSS_ZM
-    if tx < 0.0:
-        tx = 0.0
-    Q[i, XT] = t + tx
-    I[i, XK] = kx
-    best = math.inf
-    if keep:
-        best = Q[i, CT] - t
-    else:
-        Q[i, CT] = math.inf
-        I[i, CP] = -1
-        I[i, CPC] = 0
-    # --- eight lanes: b, dist, disc; packed where b < 0 and disc > 0
-    n = 0
-    for m0 in range(0, m, 8):
-        n = _p3_pack8(fb, kb, m0, m - m0, n)
-    # --- the scalar code's tests that depend on best, in scan order
-    bp = -1
-    for q in range(n):
-        b = F[7, q]
-        dist = F[8, q]
-        if dist < -2.0 * b * best:
-            if dist <= 0.0:
-                s = 0.0  # overlapping by rounding and approaching: collide now
-            else:
-                s = dist / (-b + math.sqrt(F[9, q]))
-            if s < best:
-                best = s
-                bp = K[1, q]
-    if bp >= 0:
-        Q[i, CT] = t + best
-        I[i, CP] = bp
-        I[i, CPC] = I[bp, CC]
-    return min(Q[i, CT], Q[i, XT])
-
-
-#: :func:`predict3` through :func:`predict3_lanes` (AVX-512: the compress store is one instruction),
-#: else :func:`predict3_scalar`; the same results either way. Fixed when predict3 is compiled, and
-#: numba keys its cache on the CPU features this is read from.
-PREDICT3_EIGHT_LANES = _compiles_avx512()
-
-
-@njit(**JIT)
-def predict3(P, Q, I, i, t, kind, nc, w, L, head):
-    """The 3D prediction of the event loop: :func:`predict3_lanes` where numba compiles for AVX-512
-    (:data:`PREDICT3_EIGHT_LANES`), else :func:`predict3_scalar`; the same events bit for bit."""
-    if PREDICT3_EIGHT_LANES:
-        return predict3_lanes(P, Q, I, i, t, kind, nc, w, L, head)
-    return predict3_scalar(P, Q, I, i, t, kind, nc, w, L, head)
 
 
 @njit(**JIT)
