@@ -19,8 +19,9 @@ process CPU time per prediction, for
   ``dist < -2 b best`` cut, disc > 0, s < best), on the sphere's own row and its candidates' rows
   copied beforehand, in scan order, into a contiguous buffer (in chunks of ``CHUNK`` predictions that
   stay in L2; only the arithmetic is timed);
-- ``lanes``: :func:`solver.engine.predict3_lanes` if the tree has it (the two-pass prediction; it is
-  checked to give the same Q and I as ``predict3`` first).
+- ``lanes``: ``solver.engine.predict3_lanes`` if the tree has it (the two-pass eight-lane prediction
+  of commit 08b0967, reverted: docs/performance-notes.md, session 12; it is checked to give the same
+  Q and I as ``predict3`` first).
 
 The variants run interleaved, round after round; the medians over the rounds are printed (and every
 round with ``--verbose``). Also counts per prediction: candidates scanned, pairs with b < 0, pairs
