@@ -580,6 +580,44 @@ def image_shift(P, i, j, L):
 # ----------------------------------------------------------------------------------------------
 # 3D geometry: the siblings of predict, move_to, collide/image_shift and the cell crossing
 # ----------------------------------------------------------------------------------------------
+@intrinsic
+def prefetch_row3(typingctx, arr, idx):
+    """Hint the CPU to fetch both cache lines of the 3D row ``arr[idx]`` (C-contiguous float64 rows of
+    NCOL3 = 10 columns, 80 bytes: always two lines), its first and its last byte.
+
+    ``llvm.prefetch`` as :func:`prefetch`: no effect on results. Used by :func:`predict3`."""
+    if not isinstance(arr, types.Array) or arr.ndim != 2 or not isinstance(idx, types.Integer):
+        return None
+    sig = types.void(arr, idx)
+
+    def codegen(context, builder, signature, args):
+        aryty, idxty = signature.args
+        ary = context.make_array(aryty)(context, builder, args[0])
+        inds = [context.cast(builder, args[1], idxty, types.intp), context.get_constant(types.intp, 0)]
+        ptr = cgutils.get_item_pointer2(
+            context,
+            builder,
+            data=ary.data,
+            shape=cgutils.unpack_tuple(builder, ary.shape),
+            strides=cgutils.unpack_tuple(builder, ary.strides),
+            layout=aryty.layout,
+            inds=inds,
+            wraparound=False,
+            boundscheck=False,
+        )
+        i8p = ir.IntType(8).as_pointer()
+        i32 = ir.IntType(32)
+        fnty = ir.FunctionType(ir.VoidType(), [i8p, i32, i32, i32])
+        fn = cgutils.get_or_insert_function(builder.module, fnty, "llvm.prefetch.p0")
+        first = builder.bitcast(ptr, i8p)
+        for off in (0, 8 * NCOL3 - 1):
+            at = builder.gep(first, [ir.Constant(ir.IntType(64), off)])
+            builder.call(fn, [at, ir.Constant(i32, 0), ir.Constant(i32, 3), ir.Constant(i32, 1)])
+        return context.get_dummy_value()
+
+    return sig, codegen
+
+
 @njit(**JIT)
 def predict3(P, Q, I, i, t, kind, nc, w, L, head):
     """:func:`predict` for spheres: the next crossing of one of the cell's six faces and the earliest
@@ -589,6 +627,10 @@ def predict3(P, Q, I, i, t, kind, nc, w, L, head):
     Contact of spheres i, k (sigma = r_i + r_k) at the smallest s >= 0 with
     ``|dr + dv s| = sigma``: ``s = (-b - sqrt(b^2 - v^2 (dr^2 - sigma^2))) / v^2``, b = dr.dv < 0,
     written as ``(dr^2 - sigma^2) / (-b + sqrt(...))`` (no cancellation), as in 2D.
+
+    Before the walk, the rows of the first sphere of every cell to scan are prefetched
+    (:func:`prefetch_row3`): the walk's loads wait behind its branches (empty cell or not, b < 0),
+    the prefetches do not (docs/performance-notes.md, session 12). Results do not depend on it.
     """
     c = I[i, CELL]
     nc2 = nc * nc
@@ -663,6 +705,30 @@ def predict3(P, Q, I, i, t, kind, nc, w, L, head):
         I[i, CP] = -1
         I[i, CPC] = 0
     ri = P[i, RAD]
+    # the first sphere of every cell to scan: its rows on their way before the walk needs them (the
+    # walk's loads wait behind its branches; an empty cell prefetches row 0)
+    for nz in range(z0, z1 + 1):
+        mz = nz
+        if mz < 0:
+            mz += nc
+        elif mz >= nc:
+            mz -= nc
+        for ny in range(y0, y1 + 1):
+            my = ny
+            if my < 0:
+                my += nc
+            elif my >= nc:
+                my -= nc
+            row = (mz * nc + my) * nc
+            for nx in range(x0, x1 + 1):
+                mx = nx
+                if mx < 0:
+                    mx += nc
+                elif mx >= nc:
+                    mx -= nc
+                k = max(head[row + mx], 0)
+                prefetch_row3(P, k)
+                prefetch(I, k)
     bp = -1
     bpc = 0
     for nz in range(z0, z1 + 1):
