@@ -121,16 +121,10 @@ COLLAPSE_STREAK = 2000
 # ----------------------------------------------------------------------------------------------
 # software prefetch
 # ----------------------------------------------------------------------------------------------
-@intrinsic
-def prefetch(typingctx, arr, idx):
-    """Hint the CPU to fetch the cache line of ``arr[idx]`` (1-D) or ``arr[idx, 0]`` (2-D).
-
-    ``llvm.prefetch`` (read, high locality): no effect on results, only on when memory arrives.
-    Used by :func:`prefetch_event` to fetch upcoming events' particle rows.
-    """
-    if not isinstance(arr, types.Array) or arr.ndim not in (1, 2) or not isinstance(idx, types.Integer):
-        return None
-    sig = types.void(arr, idx)
+def _prefetch_codegen(last_byte):
+    """Code generator of the prefetch intrinsics: ``llvm.prefetch`` (read, high locality) of the cache
+    line of ``arr[idx]`` (1-D) or ``arr[idx, 0]`` (2-D), and with ``last_byte`` also of the line of the
+    row's last byte (a row of 2-D ``arr`` that straddles two lines)."""
 
     def codegen(context, builder, signature, args):
         aryty, idxty = signature.args
@@ -153,12 +147,29 @@ def prefetch(typingctx, arr, idx):
         i32 = ir.IntType(32)
         fnty = ir.FunctionType(ir.VoidType(), [i8p, i32, i32, i32])
         fn = cgutils.get_or_insert_function(builder.module, fnty, "llvm.prefetch.p0")
-        builder.call(
-            fn, [builder.bitcast(ptr, i8p), ir.Constant(i32, 0), ir.Constant(i32, 3), ir.Constant(i32, 1)]
-        )
+        first = builder.bitcast(ptr, i8p)
+        at = [first]
+        if last_byte:
+            # the row's last byte: the row stride (bytes) minus one past its first
+            stride = cgutils.unpack_tuple(builder, ary.strides)[0]
+            at.append(builder.gep(first, [builder.sub(stride, ir.Constant(stride.type, 1))]))
+        for a in at:
+            builder.call(fn, [a, ir.Constant(i32, 0), ir.Constant(i32, 3), ir.Constant(i32, 1)])
         return context.get_dummy_value()
 
-    return sig, codegen
+    return codegen
+
+
+@intrinsic
+def prefetch(typingctx, arr, idx):
+    """Hint the CPU to fetch the cache line of ``arr[idx]`` (1-D) or ``arr[idx, 0]`` (2-D).
+
+    ``llvm.prefetch`` (read, high locality): no effect on results, only on when memory arrives.
+    Used by :func:`prefetch_event` to fetch upcoming events' particle rows.
+    """
+    if not isinstance(arr, types.Array) or arr.ndim not in (1, 2) or not isinstance(idx, types.Integer):
+        return None
+    return types.void(arr, idx), _prefetch_codegen(False)
 
 
 @intrinsic
@@ -474,8 +485,8 @@ def predict(P, Q, I, i, t, kind, nc, w, L, head):
                                     bpc = I[k, CC]
                 k = I[k, NXT]
     # the candidate stored unconditionally (unchanged when none was found): with the stores in a
-    # branch numba's reference-count pruning kept an incref/decref pair of Q and I per call, four
-    # atomic operations, 1.1-1.4x of a prediction sweep (docs/performance-notes.md, session 12)
+    # branch numba's reference-count pruning kept an incref of Q and I and their decrefs per call,
+    # four to five atomic operations (1.0-1.1x in the loop; docs/performance-notes.md, session 12)
     if bp < 0:
         bp = I[i, CP]
         bpc = I[i, CPC]
@@ -588,34 +599,7 @@ def prefetch_row3(typingctx, arr, idx):
     ``llvm.prefetch`` as :func:`prefetch`: no effect on results. Used by :func:`predict3`."""
     if not isinstance(arr, types.Array) or arr.ndim != 2 or not isinstance(idx, types.Integer):
         return None
-    sig = types.void(arr, idx)
-
-    def codegen(context, builder, signature, args):
-        aryty, idxty = signature.args
-        ary = context.make_array(aryty)(context, builder, args[0])
-        inds = [context.cast(builder, args[1], idxty, types.intp), context.get_constant(types.intp, 0)]
-        ptr = cgutils.get_item_pointer2(
-            context,
-            builder,
-            data=ary.data,
-            shape=cgutils.unpack_tuple(builder, ary.shape),
-            strides=cgutils.unpack_tuple(builder, ary.strides),
-            layout=aryty.layout,
-            inds=inds,
-            wraparound=False,
-            boundscheck=False,
-        )
-        i8p = ir.IntType(8).as_pointer()
-        i32 = ir.IntType(32)
-        fnty = ir.FunctionType(ir.VoidType(), [i8p, i32, i32, i32])
-        fn = cgutils.get_or_insert_function(builder.module, fnty, "llvm.prefetch.p0")
-        first = builder.bitcast(ptr, i8p)
-        for off in (0, 8 * NCOL3 - 1):
-            at = builder.gep(first, [ir.Constant(ir.IntType(64), off)])
-            builder.call(fn, [at, ir.Constant(i32, 0), ir.Constant(i32, 3), ir.Constant(i32, 1)])
-        return context.get_dummy_value()
-
-    return sig, codegen
+    return types.void(arr, idx), _prefetch_codegen(True)
 
 
 @njit(**JIT)
