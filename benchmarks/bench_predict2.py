@@ -14,8 +14,8 @@ Each state is frozen at its next event time ``t`` and every disk's event is pred
 ``kind = FULL``, in row order and in a random order (the event loop predicts at random places), by
 kernels that do a growing part of the work:
 
-- ``predict``: ``solver.engine.predict`` itself (crossing time, the 9-cell walk, the pair arithmetic
-  and its branches, the stores);
+- ``predict``: ``solver.engine.predict``'s code, called (not inlined; crossing time, the 9-cell walk, the
+  pair arithmetic and its branches, the stores);
 - ``47d795b``: the prediction as it was in 47d795b (not inlined, the candidate stored in a branch);
 - ``inlined``: ``predict`` inlined by numba into the sweep (no call);
 - ``fused``: the walk, the row loads and the pair arithmetic in one loop, without the crossing time
@@ -80,6 +80,11 @@ def lfence(typingctx):
     return types.void(), codegen
 
 
+#: ``predict`` compiled as a called function: ``solver.engine.predict`` is ``inline="always"``, so a
+#: sweep calling it would inline it; this copy keeps the call, whose cost ``predict - inlined`` shows
+predict_called = njit(**JIT)(E.predict.py_func)
+
+
 @njit(**JIT)
 def k_predict(P, Q, I, t, nc, w, L, head, order, sweeps, serial):
     acc = 0.0
@@ -87,7 +92,7 @@ def k_predict(P, Q, I, t, nc, w, L, head, order, sweeps, serial):
         for q in range(order.shape[0]):
             if serial:
                 lfence()
-            acc += E.predict(P, Q, I, order[q], t, E.FULL, nc, w, L, head)
+            acc += predict_called(P, Q, I, order[q], t, E.FULL, nc, w, L, head)
     return acc
 
 
@@ -445,7 +450,19 @@ def frozen(sim):
     return sim.P, sim.Q.copy(), sim.I.copy(), sim.head, sim.nc, sim.w, sim.L, t
 
 
-KERNELS = ("predict", "47d795b", "inlined", "fused", "fused-sel", "walk", "walk+rows", "arith", "arith-sel")
+_ALL_KERNELS = (
+    "predict",
+    "47d795b",
+    "inlined",
+    "fused",
+    "fused-sel",
+    "walk",
+    "walk+rows",
+    "arith",
+    "arith-sel",
+)
+#: "47d795b" only while predict's source still matches it (predict_old is None otherwise)
+KERNELS = tuple(k for k in _ALL_KERNELS if k != "47d795b" or predict_old is not None)
 
 
 def time_kernel(name, st, order, g, sweeps, serial=False):

@@ -59,20 +59,20 @@ step=""
 trapped=0
 time_limit=0
 cancelled=0
-# shellcheck disable=SC2317,SC2329  # a trap handler: invoked indirectly (SC2329 from shellcheck 0.10 on)
+# shellcheck disable=SC2317,SC2329  # a trap handler: invoked indirectly (SC2329 from shellcheck 0.11 on)
 forward_term() { # pass SIGTERM on to the job step (it checkpoints and exits with 75)
     trapped=1
     if [[ -n $step ]]; then
         kill -TERM "$step" 2>/dev/null || true
     fi
 }
-# shellcheck disable=SC2317,SC2329  # a trap handler: invoked indirectly (SC2329 from shellcheck 0.10 on)
+# shellcheck disable=SC2317,SC2329  # a trap handler: invoked indirectly (SC2329 from shellcheck 0.11 on)
 on_usr1() {
     time_limit=1
     echo "$(date -Is) campaign.sbatch: time limit near: stopping the campaign (checkpoints)" >&2
     forward_term
 }
-# shellcheck disable=SC2317,SC2329  # a trap handler: invoked indirectly (SC2329 from shellcheck 0.10 on)
+# shellcheck disable=SC2317,SC2329  # a trap handler: invoked indirectly (SC2329 from shellcheck 0.11 on)
 on_term() {
     if ((!time_limit)); then
         cancelled=1

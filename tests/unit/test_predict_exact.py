@@ -123,7 +123,7 @@ def _state(pos, vel, rad, L, nc, tl=None, rng=None):
     return P, Q, I, head, w
 
 
-def _check_all(P, Q, I, head, nc, w, L, t, rng):
+def _check_all(P, Q, I, head, nc, w, L, t):
     """predict against _predict_py for every disk: a full scan, then every crossing kind with the
     stored candidate valid (when there is one) and made stale."""
     n = P.shape[0]
@@ -169,7 +169,7 @@ def test_touching_disks_on_cell_edges_and_corners(nc):
     pos = np.array(pos)
     vel = np.array(vel)
     P, Q, I, head, w = _state(pos, vel, 0.5 * d, L, nc, rng=rng)
-    _check_all(P, Q, I, head, nc, w, L, 0.0, rng)
+    _check_all(P, Q, I, head, nc, w, L, 0.0)
 
 
 @pytest.mark.parametrize("seed", [0, 1])
@@ -185,15 +185,14 @@ def test_dense_mixture_with_local_clocks(seed):
     P[small, E.RAD] *= 0.6
     P[:, E.TL] = -rng.random(P.shape[0]) * 1e-3
     t = 0.0
-    pos = P[:, [E.X, E.Y]] - P[:, [E.VX, E.VY]] * P[:, [E.TL]]  # so that the disks are where sim had them
+    pos = P[:, [E.X, E.Y]] + P[:, [E.VX, E.VY]] * P[:, [E.TL]]  # at t = 0 the disks are where sim had them
     P2, Q, I, head, w = _state(pos, P[:, [E.VX, E.VY]], P[:, E.RAD], sim.L, sim.nc, tl=P[:, E.TL], rng=rng)
-    _check_all(P2, Q, I, head, sim.nc, w, sim.L, t, rng)
+    _check_all(P2, Q, I, head, sim.nc, w, sim.L, t)
 
 
 def test_cooling_clusters():
     """A cooled, clustered state (r = 0.6, TC model off, many disks per cell) at its next event time."""
-    rng = np.random.default_rng(3)
     sim = Simulation(Scene(n_particles=400, packing_fraction=0.25, restitution=0.6, tc=1e-4, seed=3))
     sim.advance_collisions(400 * 60)
     t = float(sim.tk[sim.toff[-2]])
-    _check_all(sim.P, sim.Q.copy(), sim.I.copy(), sim.head, sim.nc, sim.w, sim.L, t, rng)
+    _check_all(sim.P, sim.Q.copy(), sim.I.copy(), sim.head, sim.nc, sim.w, sim.L, t)
