@@ -1424,7 +1424,7 @@ def make_advance(
         root = off[off.shape[0] - 2]
         iroot = root - off[1]
         la_up = la if lookahead else 0  # a compile-time 0 without the lookahead
-        c0 = c1 = c2 = c3 = c4 = c5 = 0  # profile ticks (constant zeros without the profile)
+        c0 = c1 = c2 = c3 = 0  # profile ticks (constant zeros without the profile)
         while True:
             i = ti[iroot]
             t = tk[root]
@@ -1441,109 +1441,52 @@ def make_advance(
             stats[S_SINCE_SYNC] += 1
             if profile:
                 c0 = cycles()
+            # The event itself; the particles it changed are then predicted again in the one tail
+            # below (i, then a collision's partner p1), so that the loop holds one copy of the
+            # inlined prediction instead of four (compile time; docs/performance-notes.md, session 13).
+            p1 = -1
+            kd = FULL
+            fast = False
+            reff = r
             if Q[i, CT] <= Q[i, XT]:
                 j = I[i, CP]
                 if I[j, CC] != I[i, CPC]:
                     stats[S_INVALID] += 1
-                    if profile:
-                        c1 = cycles()
-                    if nlist:
-                        ev = predict_nl(P, Q, I, i, t, nbr, cf, L, rs)
-                    elif dim3:
-                        ev = predict3(P, Q, I, i, t, FULL, nc, w, L, head)
+                    etype = PR_T_STALE
+                else:
+                    etype = PR_T_COLL
+                    if detect_collapse:
+                        fast = (t - P[i, TL] < rapid) or (t - P[j, TL] < rapid)
+                    if dim3:
+                        move_to3(P, i, t)
                     else:
-                        ev = predict(P, Q, I, i, t, FULL, nc, w, L, head)
-                    if profile:
-                        c2 = cycles()
-                    w_up = tree_update(tk, ti, off, i, ev, la_up, rank)
-                    if lookahead:
-                        prefetch_event(P, Q, I, tk, off, w_up)
-                    if profile:
-                        c3 = cycles()
-                        prof[PR_T_STALE] += c3 - c0
-                        prof[PR_N_STALE] += 1
-                        prof[PR_T_PRED] += c2 - c1
-                        prof[PR_N_PRED] += 1
-                        prof[PR_T_TREE] += c3 - c2
-                        prof[PR_N_TREE] += 1
-                    continue
-                fast = False
-                if detect_collapse:
-                    fast = (t - P[i, TL] < rapid) or (t - P[j, TL] < rapid)
-                if dim3:
-                    move_to3(P, i, t)
-                else:
-                    move_to(P, i, t)
-                if dim3:
-                    move_to3(P, j, t)
-                else:
-                    move_to(P, j, t)
-                if not dim3:
-                    sx, sy = image_shift(P, i, j, L)
-                reff = r
-                if use_tc:
-                    if t - P[i, TLAST] <= tc or t - P[j, TLAST] <= tc:
-                        reff = 1.0
-                        stats[S_ELASTIC_TC] += 1
-                if dim3:
-                    dp, sig, dK = collide3(P, i, j, reff, L)
-                else:
-                    dp, sig, dK = collide(P, i, j, reff, sx, sy)
-                if keep_last:
-                    P[i, TLAST] = t
-                    P[j, TLAST] = t
-                if track_virial:
-                    fstats[F_VIRIAL] += sig * dp
-                fstats[F_DISSIPATED] += dK
-                I[i, CC] += 1
-                I[j, CC] += 1
-                stats[S_COLL] += 1
-                if profile:
-                    c1 = cycles()
-                if nlist:
-                    ev = predict_nl(P, Q, I, i, t, nbr, cf, L, rs)
-                elif dim3:
-                    ev = predict3(P, Q, I, i, t, FULL, nc, w, L, head)
-                else:
-                    ev = predict(P, Q, I, i, t, FULL, nc, w, L, head)
-                if profile:
-                    c2 = cycles()
-                w_up = tree_update(tk, ti, off, i, ev, la_up, rank)
-                if lookahead:
-                    prefetch_event(P, Q, I, tk, off, w_up)
-                if profile:
-                    c3 = cycles()
-                if nlist:
-                    ev = predict_nl(P, Q, I, j, t, nbr, cf, L, rs)
-                elif dim3:
-                    ev = predict3(P, Q, I, j, t, FULL, nc, w, L, head)
-                else:
-                    ev = predict(P, Q, I, j, t, FULL, nc, w, L, head)
-                if profile:
-                    c4 = cycles()
-                w_up = tree_update(tk, ti, off, j, ev, la_up, rank)
-                if lookahead:
-                    prefetch_event(P, Q, I, tk, off, w_up)
-                if profile:
-                    c5 = cycles()
-                    prof[PR_T_COLL] += c5 - c0
-                    prof[PR_N_COLL] += 1
-                    prof[PR_T_PRED] += (c2 - c1) + (c4 - c3)
-                    prof[PR_N_PRED] += 2
-                    prof[PR_T_TREE] += (c3 - c2) + (c5 - c4)
-                    prof[PR_N_TREE] += 2
-                if detect_collapse:
-                    if fast and reff < 1.0:
-                        streak[i] += 1
-                        streak[j] += 1
-                        if streak[i] >= COLLAPSE_STREAK or streak[j] >= COLLAPSE_STREAK:
-                            stats[S_BAD_PARTICLE] = i if streak[i] >= streak[j] else j
-                            status = COLLAPSE
-                            break
+                        move_to(P, i, t)
+                    if dim3:
+                        move_to3(P, j, t)
                     else:
-                        streak[i] = 0
-                        streak[j] = 0
+                        move_to(P, j, t)
+                    if not dim3:
+                        sx, sy = image_shift(P, i, j, L)
+                    if use_tc:
+                        if t - P[i, TLAST] <= tc or t - P[j, TLAST] <= tc:
+                            reff = 1.0
+                            stats[S_ELASTIC_TC] += 1
+                    if dim3:
+                        dp, sig, dK = collide3(P, i, j, reff, L)
+                    else:
+                        dp, sig, dK = collide(P, i, j, reff, sx, sy)
+                    if keep_last:
+                        P[i, TLAST] = t
+                        P[j, TLAST] = t
+                    if track_virial:
+                        fstats[F_VIRIAL] += sig * dp
+                    fstats[F_DISSIPATED] += dK
+                    I[i, CC] += 1
+                    I[j, CC] += 1
+                    stats[S_COLL] += 1
+                    p1 = j
             elif nlist:  # shell leave: a new neighbour list
+                etype = PR_T_CROSS
                 if Q[i, XT] == math.inf:  # at rest and alone: never reached for finite t
                     status = DONE
                     break
@@ -1554,23 +1497,8 @@ def make_advance(
                     status = LIST_FULL
                     break
                 stats[S_CROSS] += 1
-                if profile:
-                    c1 = cycles()
-                ev = predict_nl(P, Q, I, i, t, nbr, cf, L, rs)
-                if profile:
-                    c2 = cycles()
-                w_up = tree_update(tk, ti, off, i, ev, la_up, rank)
-                if lookahead:
-                    prefetch_event(P, Q, I, tk, off, w_up)
-                if profile:
-                    c3 = cycles()
-                    prof[PR_T_CROSS] += c3 - c0
-                    prof[PR_N_CROSS] += 1
-                    prof[PR_T_PRED] += c2 - c1
-                    prof[PR_N_PRED] += 1
-                    prof[PR_T_TREE] += c3 - c2
-                    prof[PR_N_TREE] += 1
             else:
+                etype = PR_T_CROSS
                 kind = I[i, XK]
                 if kind == NO_EVENT:  # at rest and alone: never reached for finite t
                     status = DONE
@@ -1612,25 +1540,47 @@ def make_advance(
                             P[i, Y] = L
                     cell_remove(head, I, i)
                     cell_insert(head, I, i, cy * nc + cx)
+                kd = kind  # after a crossing only the newly neighbouring cells are scanned
+            # the tail: predict i (kd), then a collision's partner p1 (FULL), each into the tree
+            p = i
+            while True:
                 if profile:
                     c1 = cycles()
-                if dim3:
-                    ev = predict3(P, Q, I, i, t, kind, nc, w, L, head)
+                if nlist:
+                    ev = predict_nl(P, Q, I, p, t, nbr, cf, L, rs)
+                elif dim3:
+                    ev = predict3(P, Q, I, p, t, kd, nc, w, L, head)
                 else:
-                    ev = predict(P, Q, I, i, t, kind, nc, w, L, head)
+                    ev = predict(P, Q, I, p, t, kd, nc, w, L, head)
                 if profile:
                     c2 = cycles()
-                w_up = tree_update(tk, ti, off, i, ev, la_up, rank)
+                w_up = tree_update(tk, ti, off, p, ev, la_up, rank)
                 if lookahead:
                     prefetch_event(P, Q, I, tk, off, w_up)
                 if profile:
                     c3 = cycles()
-                    prof[PR_T_CROSS] += c3 - c0
-                    prof[PR_N_CROSS] += 1
                     prof[PR_T_PRED] += c2 - c1
                     prof[PR_N_PRED] += 1
                     prof[PR_T_TREE] += c3 - c2
                     prof[PR_N_TREE] += 1
+                if p1 < 0 or p == p1:
+                    break
+                p = p1
+                kd = FULL
+            if profile:
+                prof[etype] += c3 - c0  # the whole event: PR_T_COLL, PR_T_STALE or PR_T_CROSS
+                prof[etype + PR_N_COLL] += 1  # and its count: PR_N_COLL, ... (same order)
+            if detect_collapse and p1 >= 0:
+                if fast and reff < 1.0:
+                    streak[i] += 1
+                    streak[p1] += 1
+                    if streak[i] >= COLLAPSE_STREAK or streak[p1] >= COLLAPSE_STREAK:
+                        stats[S_BAD_PARTICLE] = i if streak[i] >= streak[p1] else p1
+                        status = COLLAPSE
+                        break
+                else:
+                    streak[i] = 0
+                    streak[p1] = 0
         return status, n_ev
 
     return advance

@@ -131,6 +131,39 @@ def test_lookahead_prefetch_changes_no_result():
     assert a.collisions == b.collisions > 0
 
 
+@pytest.mark.parametrize("dimension", [2, 3])
+def test_the_profiling_build_changes_no_result_and_counts_every_event(dimension):
+    """make_advance(..., profile=True) (benchmarks/profile_workload.py): the same collisions bit for
+    bit, and its per-type counts are the loop's event counters (a collision predicts two particles,
+    a stale candidate or a crossing one; every prediction updates the tree once)."""
+    scene = Scene(
+        n_particles=600, packing_fraction=0.3, restitution=0.8, tc=1e-5, seed=3, dimension=dimension
+    )
+    runs = []
+    for profile in (False, True):
+        sim = Simulation(scene, bookkeeping={"counts"})
+        sim._profile = profile
+        sim.equilibrate(2)
+        sim.prof[:] = 0
+        s0 = sim.stats.copy()
+        sim.advance_to(scene.t_of(3.0))
+        runs.append((sim, sim.stats - s0))
+    (a, _), (b, ds) = runs
+    np.testing.assert_array_equal(a.positions, b.positions)
+    np.testing.assert_array_equal(a.velocities, b.velocities)
+    np.testing.assert_array_equal(a.collision_counts, b.collision_counts)
+    assert not a.prof.any()  # without the profile the array is not touched
+    coll, stale, cross = int(ds[E.S_COLL]), int(ds[E.S_INVALID]), int(ds[E.S_CROSS])
+    assert coll > 0 and stale > 0 and cross > 0
+    pr = b.prof
+    assert (pr[E.PR_N_COLL], pr[E.PR_N_STALE], pr[E.PR_N_CROSS]) == (coll, stale, cross)
+    assert pr[E.PR_N_PRED] == pr[E.PR_N_TREE] == 2 * coll + stale + cross
+    # ticks: every event type took time, and prediction plus tree update fit inside the events
+    events = pr[E.PR_T_COLL] + pr[E.PR_T_STALE] + pr[E.PR_T_CROSS]
+    assert min(pr[E.PR_T_COLL], pr[E.PR_T_STALE], pr[E.PR_T_CROSS], pr[E.PR_T_PRED]) > 0
+    assert pr[E.PR_T_PRED] + pr[E.PR_T_TREE] < events
+
+
 def _two_disks(m1, m2, d1, d2, r, b=0.3):
     """Disk 0 at rest, disk 1 coming along -x with impact parameter b (in contact distances)."""
     scene = Scene(
