@@ -1441,11 +1441,11 @@ def make_advance(
             stats[S_SINCE_SYNC] += 1
             if profile:
                 c0 = cycles()
-            # The event itself; the particles it changed are then predicted again in the one tail
-            # below (i, then a collision's partner p1), so that the loop holds one copy of the
-            # inlined prediction instead of four (compile time; docs/performance-notes.md, session 13).
+            # The event itself; a collision's two particles, a stale candidate's one and a shell
+            # leave's one are then predicted again in the one tail below (i, then a collision's
+            # partner p1), so that the loop holds two copies of the inlined 2D prediction (this one
+            # and the crossing's) instead of four (compile time; docs/performance-notes.md, session 13).
             p1 = -1
-            kd = FULL
             fast = False
             reff = r
             if Q[i, CT] <= Q[i, XT]:
@@ -1498,7 +1498,6 @@ def make_advance(
                     break
                 stats[S_CROSS] += 1
             else:
-                etype = PR_T_CROSS
                 kind = I[i, XK]
                 if kind == NO_EVENT:  # at rest and alone: never reached for finite t
                     status = DONE
@@ -1540,8 +1539,29 @@ def make_advance(
                             P[i, Y] = L
                     cell_remove(head, I, i)
                     cell_insert(head, I, i, cy * nc + cx)
-                kd = kind  # after a crossing only the newly neighbouring cells are scanned
-            # the tail: predict i (kd), then a collision's partner p1 (FULL), each into the tree
+                # after a crossing only the newly neighbouring cells are scanned: its own copy of
+                # the prediction, with the direction (the tail's copy has kind = FULL, a constant)
+                if profile:
+                    c1 = cycles()
+                if dim3:
+                    ev = predict3(P, Q, I, i, t, kind, nc, w, L, head)
+                else:
+                    ev = predict(P, Q, I, i, t, kind, nc, w, L, head)
+                if profile:
+                    c2 = cycles()
+                w_up = tree_update(tk, ti, off, i, ev, la_up, rank)
+                if lookahead:
+                    prefetch_event(P, Q, I, tk, off, w_up)
+                if profile:
+                    c3 = cycles()
+                    prof[PR_T_CROSS] += c3 - c0
+                    prof[PR_N_CROSS] += 1
+                    prof[PR_T_PRED] += c2 - c1
+                    prof[PR_N_PRED] += 1
+                    prof[PR_T_TREE] += c3 - c2
+                    prof[PR_N_TREE] += 1
+                continue
+            # the tail: predict i, then a collision's partner p1, each into the tree
             p = i
             while True:
                 if profile:
@@ -1549,9 +1569,9 @@ def make_advance(
                 if nlist:
                     ev = predict_nl(P, Q, I, p, t, nbr, cf, L, rs)
                 elif dim3:
-                    ev = predict3(P, Q, I, p, t, kd, nc, w, L, head)
+                    ev = predict3(P, Q, I, p, t, FULL, nc, w, L, head)
                 else:
-                    ev = predict(P, Q, I, p, t, kd, nc, w, L, head)
+                    ev = predict(P, Q, I, p, t, FULL, nc, w, L, head)
                 if profile:
                     c2 = cycles()
                 w_up = tree_update(tk, ti, off, p, ev, la_up, rank)
@@ -1566,7 +1586,6 @@ def make_advance(
                 if p1 < 0 or p == p1:
                     break
                 p = p1
-                kd = FULL
             if profile:
                 prof[etype] += c3 - c0  # the whole event: PR_T_COLL, PR_T_STALE or PR_T_CROSS
                 prof[etype + PR_N_COLL] += 1  # and its count: PR_N_COLL, ... (same order)
