@@ -771,11 +771,19 @@ def predict3(P, Q, I, i, t, kind, nc, w, L, head):
                                         bp = k
                                         bpc = I[k, CC]
                     k = I[k, NXT]
-    if bp >= 0:
-        Q[i, CT] = t + best
-        I[i, CP] = bp
-        I[i, CPC] = bpc
-    return min(Q[i, CT], Q[i, XT])
+    # the candidate stored unconditionally (unchanged when none was found), as in predict: with the
+    # stores in a branch numba's reference-count pruning kept increfs and decrefs of the arrays per
+    # call (docs/performance-notes.md, session 13)
+    if bp < 0:
+        bp = I[i, CP]
+        bpc = I[i, CPC]
+        ct = Q[i, CT]
+    else:
+        ct = t + best
+    Q[i, CT] = ct
+    I[i, CP] = bp
+    I[i, CPC] = bpc
+    return min(ct, Q[i, XT])
 
 
 @njit(**JIT)
