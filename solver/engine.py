@@ -602,6 +602,51 @@ def prefetch_row3(typingctx, arr, idx):
     return types.void(arr, idx), _prefetch_codegen(True)
 
 
+@intrinsic
+def prefetch_col3(typingctx, arr, idx, col):
+    """Hint the CPU to fetch the cache line of ``arr[idx, col]`` (2-D C-contiguous ``arr``, ``col`` a
+    literal column): for the 32-byte I rows, ``col = NXT`` is the line that holds the walk's NXT and CC
+    (bytes 16-31 of the row, one 16-byte aligned block), which is the row's second line for every
+    second row when the array starts 16 bytes past a 64-byte boundary (numpy's large arrays do).
+
+    ``llvm.prefetch`` as :func:`prefetch`: no effect on results. Used by :func:`predict3`."""
+    if (
+        not isinstance(arr, types.Array)
+        or arr.ndim != 2
+        or not isinstance(idx, types.Integer)
+        or not isinstance(col, types.Integer)
+    ):
+        return None
+
+    def codegen(context, builder, signature, args):
+        aryty, idxty, colty = signature.args
+        ary = context.make_array(aryty)(context, builder, args[0])
+        ptr = cgutils.get_item_pointer2(
+            context,
+            builder,
+            data=ary.data,
+            shape=cgutils.unpack_tuple(builder, ary.shape),
+            strides=cgutils.unpack_tuple(builder, ary.strides),
+            layout=aryty.layout,
+            inds=[
+                context.cast(builder, args[1], idxty, types.intp),
+                context.cast(builder, args[2], colty, types.intp),
+            ],
+            wraparound=False,
+            boundscheck=False,
+        )
+        i8p = ir.IntType(8).as_pointer()
+        i32 = ir.IntType(32)
+        fnty = ir.FunctionType(ir.VoidType(), [i8p, i32, i32, i32])
+        fn = cgutils.get_or_insert_function(builder.module, fnty, "llvm.prefetch.p0")
+        builder.call(
+            fn, [builder.bitcast(ptr, i8p), ir.Constant(i32, 0), ir.Constant(i32, 3), ir.Constant(i32, 1)]
+        )
+        return context.get_dummy_value()
+
+    return types.void(arr, idx, col), codegen
+
+
 @njit(**JIT)
 def predict3(P, Q, I, i, t, kind, nc, w, L, head):
     """:func:`predict` for spheres: the next crossing of one of the cell's six faces and the earliest
@@ -712,7 +757,7 @@ def predict3(P, Q, I, i, t, kind, nc, w, L, head):
                     mx -= nc
                 k = max(head[row + mx], 0)
                 prefetch_row3(P, k)
-                prefetch(I, k)
+                prefetch_col3(I, k, NXT)
     bp = -1
     bpc = 0
     for nz in range(z0, z1 + 1):
