@@ -790,12 +790,6 @@ def predict3(P, Q, I, i, t, kind, nc, w, L, head):
                     sx = L
                 k = head[row + mx]
                 while k >= 0:
-                    # the next member's rows on their way before this member's arithmetic (a list's
-                    # later members are a dependent load; the last one prefetches row 0)
-                    kn = I[k, NXT]
-                    kp = max(kn, 0)
-                    prefetch_row3(P, kp)
-                    prefetch_col3(I, kp, NXT)
                     if k != i:
                         dtk = t - P[k, TL]
                         dx = P[k, X] + P[k, VX] * dtk + sx - xi
@@ -821,7 +815,7 @@ def predict3(P, Q, I, i, t, kind, nc, w, L, head):
                                         best = s
                                         bp = k
                                         bpc = I[k, CC]
-                    k = kn
+                    k = I[k, NXT]
     # the candidate stored unconditionally (unchanged when none was found), as in predict: with the
     # stores in a branch numba's reference-count pruning kept increfs and decrefs of the arrays per
     # call (docs/performance-notes.md, session 13)
