@@ -123,14 +123,17 @@ COLLAPSE_STREAK = 2000
 # ----------------------------------------------------------------------------------------------
 def _prefetch_codegen(last_byte):
     """Code generator of the prefetch intrinsics: ``llvm.prefetch`` (read, high locality) of the cache
-    line of ``arr[idx]`` (1-D) or ``arr[idx, 0]`` (2-D), and with ``last_byte`` also of the line of the
-    row's last byte (a row of 2-D ``arr`` that straddles two lines)."""
+    line of ``arr[idx]`` (1-D), ``arr[idx, 0]`` (2-D) or ``arr[idx, col]`` (2-D, a third argument),
+    and with ``last_byte`` also of the line of the row's last byte (a row of 2-D ``arr`` that
+    straddles two lines)."""
 
     def codegen(context, builder, signature, args):
-        aryty, idxty = signature.args
+        aryty, idxty = signature.args[:2]
         ary = context.make_array(aryty)(context, builder, args[0])
         inds = [context.cast(builder, args[1], idxty, types.intp)]
-        if aryty.ndim == 2:
+        if len(args) == 3:
+            inds.append(context.cast(builder, args[2], signature.args[2], types.intp))
+        elif aryty.ndim == 2:
             inds.append(context.get_constant(types.intp, 0))
         ptr = cgutils.get_item_pointer2(
             context,
@@ -617,34 +620,7 @@ def prefetch_col3(typingctx, arr, idx, col):
         or not isinstance(col, types.Integer)
     ):
         return None
-
-    def codegen(context, builder, signature, args):
-        aryty, idxty, colty = signature.args
-        ary = context.make_array(aryty)(context, builder, args[0])
-        ptr = cgutils.get_item_pointer2(
-            context,
-            builder,
-            data=ary.data,
-            shape=cgutils.unpack_tuple(builder, ary.shape),
-            strides=cgutils.unpack_tuple(builder, ary.strides),
-            layout=aryty.layout,
-            inds=[
-                context.cast(builder, args[1], idxty, types.intp),
-                context.cast(builder, args[2], colty, types.intp),
-            ],
-            wraparound=False,
-            boundscheck=False,
-        )
-        i8p = ir.IntType(8).as_pointer()
-        i32 = ir.IntType(32)
-        fnty = ir.FunctionType(ir.VoidType(), [i8p, i32, i32, i32])
-        fn = cgutils.get_or_insert_function(builder.module, fnty, "llvm.prefetch.p0")
-        builder.call(
-            fn, [builder.bitcast(ptr, i8p), ir.Constant(i32, 0), ir.Constant(i32, 3), ir.Constant(i32, 1)]
-        )
-        return context.get_dummy_value()
-
-    return types.void(arr, idx, col), codegen
+    return types.void(arr, idx, col), _prefetch_codegen(False)
 
 
 @njit(**JIT)
