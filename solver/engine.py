@@ -123,14 +123,17 @@ COLLAPSE_STREAK = 2000
 # ----------------------------------------------------------------------------------------------
 def _prefetch_codegen(last_byte):
     """Code generator of the prefetch intrinsics: ``llvm.prefetch`` (read, high locality) of the cache
-    line of ``arr[idx]`` (1-D) or ``arr[idx, 0]`` (2-D), and with ``last_byte`` also of the line of the
-    row's last byte (a row of 2-D ``arr`` that straddles two lines)."""
+    line of ``arr[idx]`` (1-D), ``arr[idx, 0]`` (2-D) or ``arr[idx, col]`` (2-D, a third argument),
+    and with ``last_byte`` also of the line of the row's last byte (a row of 2-D ``arr`` that
+    straddles two lines)."""
 
     def codegen(context, builder, signature, args):
-        aryty, idxty = signature.args
+        aryty, idxty = signature.args[:2]
         ary = context.make_array(aryty)(context, builder, args[0])
         inds = [context.cast(builder, args[1], idxty, types.intp)]
-        if aryty.ndim == 2:
+        if len(args) == 3:
+            inds.append(context.cast(builder, args[2], signature.args[2], types.intp))
+        elif aryty.ndim == 2:
             inds.append(context.get_constant(types.intp, 0))
         ptr = cgutils.get_item_pointer2(
             context,
@@ -602,6 +605,24 @@ def prefetch_row3(typingctx, arr, idx):
     return types.void(arr, idx), _prefetch_codegen(True)
 
 
+@intrinsic
+def prefetch_col3(typingctx, arr, idx, col):
+    """Hint the CPU to fetch the cache line of ``arr[idx, col]`` (2-D C-contiguous ``arr``, ``col`` a
+    literal column): for the 32-byte I rows, ``col = NXT`` is the line that holds the walk's NXT and CC
+    (bytes 16-31 of the row, one 16-byte aligned block), which is the row's second line for every
+    second row when the array starts 16 bytes past a 64-byte boundary (numpy's large arrays do).
+
+    ``llvm.prefetch`` as :func:`prefetch`: no effect on results. Used by :func:`predict3`."""
+    if (
+        not isinstance(arr, types.Array)
+        or arr.ndim != 2
+        or not isinstance(idx, types.Integer)
+        or not isinstance(col, types.Integer)
+    ):
+        return None
+    return types.void(arr, idx, col), _prefetch_codegen(False)
+
+
 @njit(**JIT)
 def predict3(P, Q, I, i, t, kind, nc, w, L, head):
     """:func:`predict` for spheres: the next crossing of one of the cell's six faces and the earliest
@@ -712,7 +733,7 @@ def predict3(P, Q, I, i, t, kind, nc, w, L, head):
                     mx -= nc
                 k = max(head[row + mx], 0)
                 prefetch_row3(P, k)
-                prefetch(I, k)
+                prefetch_col3(I, k, NXT)
     bp = -1
     bpc = 0
     for nz in range(z0, z1 + 1):
@@ -771,11 +792,19 @@ def predict3(P, Q, I, i, t, kind, nc, w, L, head):
                                         bp = k
                                         bpc = I[k, CC]
                     k = I[k, NXT]
-    if bp >= 0:
-        Q[i, CT] = t + best
-        I[i, CP] = bp
-        I[i, CPC] = bpc
-    return min(Q[i, CT], Q[i, XT])
+    # the candidate stored unconditionally (unchanged when none was found), as in predict: with the
+    # stores in a branch numba's reference-count pruning kept increfs and decrefs of the arrays per
+    # call (docs/performance-notes.md, session 13)
+    if bp < 0:
+        bp = I[i, CP]
+        bpc = I[i, CPC]
+        ct = Q[i, CT]
+    else:
+        ct = t + best
+    Q[i, CT] = ct
+    I[i, CP] = bp
+    I[i, CPC] = bpc
+    return min(ct, Q[i, XT])
 
 
 @njit(**JIT)
