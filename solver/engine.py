@@ -383,10 +383,10 @@ def predict(P, Q, I, i, t, kind, nc, w, L, head):
     horizon for that reason. One monolithic function on purpose: calls between jitted functions that
     pass arrays cost reference counting per array, which showed up as a 2.5x slowdown.
 
-    Inlined by numba into its callers (``inline="always"``: the event loop holds four copies, one per
-    call site, and compiles in about 1.6x the time): a call cost 15-25 % of a prediction, the
+    Inlined by numba into its callers (``inline="always"``): a call cost 15-25 % of a prediction, the
     arguments (four arrays of nine words each) and no specialisation on ``kind = FULL``
-    (``benchmarks/bench_predict2.py``; docs/performance-notes.md, session 12).
+    (``benchmarks/bench_predict2.py``; docs/performance-notes.md, session 12). The event loop holds
+    two copies, its shared tail's (``kind = FULL``, a constant) and the crossing's (session 13).
     """
     c = I[i, CELL]
     cx = c % nc
@@ -623,7 +623,7 @@ def prefetch_col3(typingctx, arr, idx, col):
     return types.void(arr, idx, col), _prefetch_codegen(False)
 
 
-@njit(**JIT)
+@njit(inline="always", **JIT)
 def predict3(P, Q, I, i, t, kind, nc, w, L, head):
     """:func:`predict` for spheres: the next crossing of one of the cell's six faces and the earliest
     contact with a sphere of the 27 neighbour cells (after a crossing, ``kind``, only the 9 cells of
@@ -636,6 +636,9 @@ def predict3(P, Q, I, i, t, kind, nc, w, L, head):
     Before the walk, the rows of the first sphere of every cell to scan are prefetched
     (:func:`prefetch_row3`): the walk's loads wait behind its branches (empty cell or not, b < 0),
     the prefetches do not (docs/performance-notes.md, session 12). Results do not depend on it.
+
+    Inlined by numba into its callers, like :func:`predict`: the loop's two copies (its tail's and
+    the crossing's) made it 1.06x faster at N = 1e5 for about 1.5x its compile time (session 13).
     """
     c = I[i, CELL]
     nc2 = nc * nc
@@ -1472,8 +1475,9 @@ def make_advance(
                 c0 = cycles()
             # The event itself; a collision's two particles, a stale candidate's one and a shell
             # leave's one are then predicted again in the one tail below (i, then a collision's
-            # partner p1), so that the loop holds two copies of the inlined 2D prediction (this one
-            # and the crossing's) instead of four (compile time; docs/performance-notes.md, session 13).
+            # partner p1), so that the loop holds two copies of the inlined 2D prediction (the
+            # tail's and the crossing's) instead of four: it compiles in about half the time
+            # (docs/performance-notes.md, session 13).
             p1 = -1
             fast = False
             reff = r

@@ -131,20 +131,21 @@ def test_lookahead_prefetch_changes_no_result():
     assert a.collisions == b.collisions > 0
 
 
-@pytest.mark.parametrize("dimension", [2, 3])
-def test_the_profiling_build_changes_no_result_and_counts_every_event(dimension):
+@pytest.mark.parametrize("dimension,nlist", [(2, False), (3, False), (3, True)])
+def test_the_profiling_build_changes_no_result_and_counts_every_event(dimension, nlist):
     """make_advance(..., profile=True) (benchmarks/profile_workload.py): the same collisions bit for
     bit, and its per-type counts are the loop's event counters (a collision predicts two particles,
-    a stale candidate or a crossing one; every prediction updates the tree once)."""
+    a stale candidate or a crossing / shell leave one; every prediction updates the tree once)."""
     scene = Scene(
         n_particles=600, packing_fraction=0.3, restitution=0.8, tc=1e-5, seed=3, dimension=dimension
     )
     runs = []
     for profile in (False, True):
-        sim = Simulation(scene, bookkeeping={"counts"})
+        sim = Simulation(scene, bookkeeping={"counts"}, neighbour_list=nlist)
         sim._profile = profile
         sim.equilibrate(2)
-        sim.prof[:] = 0
+        if profile:
+            sim.prof[:] = 0
         s0 = sim.stats.copy()
         sim.advance_to(scene.t_of(3.0))
         runs.append((sim, sim.stats - s0))
