@@ -140,12 +140,9 @@ def test_the_profiling_build_changes_no_result_and_counts_every_event(dimension,
         n_particles=600, packing_fraction=0.3, restitution=0.8, tc=1e-5, seed=3, dimension=dimension
     )
     runs = []
-    for profile in (False, True):
-        sim = Simulation(scene, bookkeeping={"counts"}, neighbour_list=nlist)
+    for profile in (False, True):  # straight from the initial state: one loop variant each
+        sim = Simulation(scene, neighbour_list=nlist)
         sim._profile = profile
-        sim.equilibrate(2)
-        if profile:
-            sim.prof[:] = 0
         s0 = sim.stats.copy()
         sim.advance_to(scene.t_of(3.0))
         runs.append((sim, sim.stats - s0))
