@@ -118,7 +118,7 @@ def test_lookahead_prefetch_changes_no_result():
     scene = Scene(n_particles=3000, packing_fraction=0.3, restitution=0.8, tc=1e-5, seed=4)
     runs = []
     for enable in (False, True):
-        sim = Simulation(scene, bookkeeping={"counts", "virial"})
+        sim = Simulation(scene)  # the default loop variants: without the lookahead shared with other tests
         sim.lookahead = E.lookahead_level(sim.toff, scene.n_particles, enable=enable)
         assert (sim.lookahead > 0) == enable
         sim.equilibrate(3)
