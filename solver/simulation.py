@@ -414,7 +414,8 @@ class Simulation:
 
         ``on_sync(self)``, if given, is called at each periodic synchronisation (every ``sync_every``
         events), which the loop makes with or without it: a checkpoint saved there and continued with
-        the same ``t_stop_abs`` gives the uninterrupted trajectory bit for bit."""
+        the same ``t_stop_abs`` gives the uninterrupted trajectory bit for bit. A true return value
+        stops the loop there, before ``t_stop_abs``."""
         kernel = self._kernel(r, tc)
         c_start = int(self.stats[E.S_COLL])
         sync_every = max(50 * self.scene.n_particles, 100_000)
@@ -489,8 +490,8 @@ class Simulation:
                 and self.stats[E.S_COLL] >= self._resort_after * self.scene.n_particles
             ):
                 self._resort_rows()
-            if status == E.NEED_SYNC and on_sync is not None:
-                on_sync(self)
+            if status == E.NEED_SYNC and on_sync is not None and on_sync(self):
+                break  # asked to stop here: advance_to(the same t_stop) goes on bit for bit
             if status == E.COLLAPSE:
                 i = int(self.stats[E.S_BAD_PARTICLE])
                 raise InelasticCollapseError(
@@ -547,6 +548,8 @@ class Simulation:
         ``max(50 N, 1e5)`` events, every particle then at ``sim.t``): a checkpoint saved there and
         continued with ``advance_to(t_stop)`` (the same ``t_stop``) gives the uninterrupted run bit for
         bit, unlike a stop at an intermediate time, which shifts the time origin (round-off level).
+        If ``on_sync`` returns a true value, the call returns there, at ``sim.t < t_stop``: calling
+        ``advance_to(t_stop)`` again goes on as the uninterrupted call would have.
         Raises :class:`InelasticCollapseError` when inelastic collapse is detected (tc = 0, r < 1).
         """
         t_stop = float(t_stop)

@@ -17,10 +17,10 @@ Scheme (mpi4py; the same code runs in one process without MPI):
 * Only rank 0 writes the catalogue (batched, one transaction per ~second).
 * SIGTERM (a batch system's time limit; ``sbatch --signal``, forwarded by mpiexec/srun to every
   rank) stops the campaign without losing work: no run is handed out any more, every run in flight
-  checkpoints at its next sample time (the rank forwards the signal to its helper process; rank 0
-  also sends ``STOP`` to the workers, so one signalled rank is enough) and comes back as a pending
-  record, the catalogue is flushed, and every rank exits with :data:`EXIT_RESUBMIT`. The next
-  ``study run`` continues the checkpointed runs bit for bit.
+  checkpoints within seconds, at the engine's next synchronisation (the rank forwards the signal to
+  its helper process; rank 0 also sends ``STOP`` to the workers, so one signalled rank is enough)
+  and comes back as a pending record, the catalogue is flushed, and every rank exits with
+  :data:`EXIT_RESUBMIT`. The next ``study run`` continues the checkpointed runs bit for bit.
 
 Messages are small pickled Python objects: results are :class:`study.record.RunRecord`, progress
 reports :class:`study.record.RunProgress`, never arrays: workers write their own run files.

@@ -259,7 +259,8 @@ class CoordinatorBase:
     # -- stopping --
     def check_stop(self) -> None:
         """On SIGTERM (to this process, or to a helper that came back with a checkpointed run): hand
-        out nothing more and have every run in flight checkpoint at its next sample. Idempotent."""
+        out nothing more and have every run in flight checkpoint at its next chance
+        (:mod:`study.runner`). Idempotent."""
         if not self.stopping and stop_requested():
             self.begin_stop()
 

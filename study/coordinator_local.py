@@ -204,7 +204,7 @@ def run_local(
     exist only under temporary names, which are never taken for done (and are removed on resume).
 
     SIGTERM (a batch system's time limit) stops it as it stops an MPI campaign: nothing more is
-    handed out, every run in flight is checkpointed at its next sample (the helpers are signalled)
+    handed out, every run in flight is checkpointed at its next chance (the helpers are signalled)
     and comes back pending, the catalogue is written, and ``exit_code`` is :data:`EXIT_RESUBMIT`.
 
     Parameters

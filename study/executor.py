@@ -116,7 +116,7 @@ class RunExecutor:
         raise RuntimeError(f"rank {self.rank}: cannot start a helper process for runs")
 
     def interrupt(self) -> None:
-        """Ask the run in flight to checkpoint at its next sample and come back as a pending record
+        """Ask the run in flight to checkpoint at its next chance and come back as a pending record
         (SIGTERM to the helper process; in process, the flag of :func:`study.stopping.request_stop`)."""
         if self.in_process:
             request_stop()

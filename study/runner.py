@@ -25,11 +25,13 @@ Budgets (``[stop]``) are checked at sample times: a run that exhausts its wall t
 budget is finished early (``stop_reason``), its later samples stay NaN / -1.
 
 Stopping (a batch system's time limit): after :func:`request_stop` (the helper process calls it on
-SIGTERM) a session checkpoints at the next sample time, i.e. once the ``advance_to`` in progress
-(or the equilibration) has returned, and returns a record with ``status = "pending"`` and
-``stop_reason = "interrupted"`` instead of finishing: the run continues from that checkpoint, bit
-for bit, when the campaign is resumed. Nothing done before the signal is lost; the wait is at most
-one sample step.
+SIGTERM) a session checkpoints at its next chance: a sample time, or the engine's next periodic
+synchronisation inside the sample interval (every ``max(50 N, 1e5)`` events, a few seconds of
+work), except in an interval where a probe's counting window is open, which runs to its sample.
+It returns a record with ``status = "pending"`` and ``stop_reason = "interrupted"`` instead of
+finishing: the run continues from that checkpoint, bit for bit, when the campaign is resumed.
+Nothing done before the signal is lost. The wait is one synchronisation interval, or the
+equilibration in progress, or a sample interval with an open window.
 
 :func:`child_main` is the loop of the helper process in which the coordinator runs each rank's
 runs (see :mod:`study.coordinator`).
@@ -199,7 +201,8 @@ class RunSession:
         self.host = host or study_io.host_name()
         self.attempt = attempt
         self.progress = progress
-        #: polled at sample times; True: checkpoint and stop (default: :func:`stop_requested`)
+        #: polled at sample times and at the engine's synchronisations; True: checkpoint and stop
+        #: (default: :func:`stop_requested`)
         self.should_stop = should_stop or stop_requested
         self.final = layout.run_file(self.directory, run.run_id)
         self.ckpt = layout.checkpoint_file(self.directory, run.run_id)
@@ -304,6 +307,7 @@ class RunSession:
             last_ckpt = time.perf_counter()
         self.last_checkpoint = self.last_chance = last_ckpt
         self.chance_gap = 0.0
+        self.stopped_inside = False
         for k in range(bk.k + 1, n_samples):
             if self.should_stop():  # after the equilibration, a resume or the sample just taken
                 self.checkpoint()
@@ -316,8 +320,10 @@ class RunSession:
             windows = _open_windows(self.probes, sim, float(self.t_grid[k]))
             # a long sample interval is checkpointed inside, at the engine's periodic synchronisations
             # (bit for bit neutral); not where a probe's window opened in it (resume could not tell)
-            on_sync = None if windows else (lambda _sim, t0=t0: self.checkpoint_if_due(t0))
+            on_sync = None if windows else (lambda _sim, t0=t0: self.at_sync(t0))
             sim.advance_to(float(self.t_grid[k]), on_sync=on_sync)
+            if self.stopped_inside:  # at_sync stopped the engine and checkpointed
+                return INTERRUPTED
             bk.advance_wall_time += time.perf_counter() - t0
             self.take_sample(k)
             bk.k = k
@@ -335,12 +341,19 @@ class RunSession:
         self.chance_gap, self.last_chance = now - self.last_chance, now
         return now - self.last_checkpoint + self.chance_gap >= self.run.checkpoint_interval
 
-    def checkpoint_if_due(self, advance_start: float) -> None:
-        """Inside a sample interval (the engine synchronised): checkpoint if :meth:`checkpoint_due`;
-        *advance_start* is when this interval's advance began (its wall time so far is kept)."""
+    def at_sync(self, advance_start: float) -> bool:
+        """Inside a sample interval (the engine synchronised; *advance_start* is when this interval's
+        advance began, its wall time so far is kept): if :attr:`should_stop`, checkpoint here and
+        return True, which stops the engine (the run is resumed from this point, bit for bit); else
+        checkpoint if :meth:`checkpoint_due`."""
+        if self.should_stop():
+            self.checkpoint(advancing=time.perf_counter() - advance_start)
+            self.stopped_inside = True
+            return True
         if self.checkpoint_due():
             self.checkpoint(advancing=time.perf_counter() - advance_start)
             self.last_checkpoint = time.perf_counter()
+        return False
 
     def checkpoint(self, advancing: float = 0.0) -> None:
         """Save the engine state, the series so far, the probe states and the bookkeeping
@@ -696,7 +709,7 @@ def child_main(conn, directory: str, rank: int, host: str, parent_pid: int) -> N
     pipe ends the loop. The process dies with its parent (a killed coordinator leaves no orphan
     writing files) and ignores SIGINT (Ctrl-C ends the coordinator, which ends it). SIGTERM (from
     the coordinator, or from a batch system that signals every process of the job) makes the run
-    in flight checkpoint at its next sample and come back as a pending record (:func:`request_stop`).
+    in flight checkpoint at its next chance and come back as a pending record (:func:`request_stop`).
     """
     signal.signal(signal.SIGTERM, request_stop)  # first: the coordinator may forward it at any time
     _die_with_parent(parent_pid)

@@ -1,8 +1,9 @@
 """Exit codes of a campaign and stopping on SIGTERM (a batch system's time limit).
 
 :func:`stop_on_sigterm` turns SIGTERM into a request to stop (:func:`request_stop`): no run is
-handed out any more, the runs in flight checkpoint at their next sample, and the campaign
-ends with :data:`EXIT_RESUBMIT`. Part of the campaign coordinator (:mod:`study.coordinator`).
+handed out any more, the runs in flight checkpoint at their next chance (:mod:`study.runner`), and
+the campaign ends with :data:`EXIT_RESUBMIT`. Part of the campaign coordinator
+(:mod:`study.coordinator`).
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ _stop = {"requested": False}
 
 
 def request_stop(*_signal_args) -> None:
-    """Ask the run in flight in this process to checkpoint at its next sample and stop (safe to call
+    """Ask the run in flight in this process to checkpoint at its next chance and stop (safe to call
     from a signal handler: it only sets a flag)."""
     _stop["requested"] = True
 

@@ -8,15 +8,17 @@
 # How it works. --signal=B:USR1@300 makes Slurm send USR1 to this batch shell 300 s before the time
 # limit. The trap below passes it on as SIGTERM to the job step (mpiexec, or srun, which forward it to
 # every rank; each rank forwards it to the helper process running its run). On SIGTERM every run in
-# flight is checkpointed at its next sample time, rank 0 writes the catalogue, and `study run` exits
+# flight is checkpointed within seconds (at the engine's next synchronisation, every 50 N events),
+# rank 0 writes the catalogue, and `study run` exits
 # with 75 ("resubmit me"). This script then submits itself again, to start after this job ends
 # (--dependency=afterany), and the next job continues the checkpointed runs bit for bit. It stops on
 # exit code 0 (campaign done), on any other code (1: a run failed, see `study status`; 2: bad spec;
 # 3: directory locked), after MAX_RESUBMITS resubmissions, and when the job is cancelled (scancel
 # sends SIGTERM to this shell: the runs are checkpointed, nothing is resubmitted).
 #
-# The margin (300 s here) must cover the longest sample step of a run (a stop waits for the step in
-# progress; docs/campaigns.md shows how to estimate it) plus writing the checkpoints. USR1, not TERM,
+# The margin (300 s here) must cover a run's equilibration (a stop waits for one in progress; with
+# fixed-length counting windows, also the sample step in progress: docs/campaigns.md, "How long
+# stopping takes", shows how to estimate both) plus writing the checkpoints. USR1, not TERM,
 # keeps a time limit apart from a cancellation. `--signal=TERM@300` (without B:) works too: Slurm then
 # signals the ranks directly, they exit with 75 and this script resubmits.
 #

@@ -1,16 +1,15 @@
 #!/bin/bash
 # The Luding (2002) campaign on a Slurm cluster: 12 runs, one rank each (rank 0 coordinates and runs
-# too). It resubmits itself until every run is done: 600 s before the time limit the runs in flight
+# too). It resubmits itself until every run is done: 300 s before the time limit the runs in flight
 # are checkpointed and the job exits with 75; the next job continues them, bit for bit
 # (jobs/slurm/campaign.sbatch explains the mechanism; docs/campaigns.md, "Slurm and time limits").
 #
 #   sbatch jobs/slurm/luding2002.sbatch            # from the repository root
 #   study status luding2002                        # from a login node, at any time
 #
-# The margin: a stop waits for the sample step in progress. The longest step of these runs is the
-# last one (tau 3397 -> 4000), 12-14 % of a run's expected work: about 2 min for an r = 0.6 run on
-# the 2-core machine of jobs/luding2002/README.md (a run there: ~15 min). 600 s covers it on a core
-# up to ~4x slower, plus the checkpoints.
+# The margin: a stop is made at the engine's next synchronisation (seconds), but waits for an
+# equilibration in progress: 1e7 pair collisions per run, 15-35 s on the 2-core machine of
+# jobs/luding2002/README.md. 300 s covers it on a core several times slower, plus the checkpoints.
 # With the cluster's MPI (mpi4py built against it, docs/campaigns.md, "Using the cluster's own MPI"):
 #   LAUNCHER=srun sbatch jobs/slurm/luding2002.sbatch
 #
@@ -19,7 +18,7 @@
 #SBATCH --cpus-per-task=1
 #SBATCH --mem-per-cpu=2G
 #SBATCH --time=48:00:00
-#SBATCH --signal=B:USR1@600
+#SBATCH --signal=B:USR1@300
 #SBATCH --output=%x-%j.out
 
 SPEC=jobs/luding2002.toml

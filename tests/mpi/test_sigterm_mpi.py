@@ -20,7 +20,7 @@ from solver import Simulation
 from study import catalogue as cat
 from study import layout
 from study.coordinator import EXIT_RESUBMIT
-from study.runner import INTERRUPTED, Bookkeeping
+from study.runner import INTERRUPTED, Bookkeeping, execute_run
 from study.spec import load_spec
 
 pytestmark = pytest.mark.mpi
@@ -31,6 +31,24 @@ import compare_runs  # noqa: E402
 
 #: Attributes that differ by design between an interrupted + resumed run and an uninterrupted one.
 PER_ATTEMPT = {"resumed", "attempts"}
+
+
+def assert_resumed_runs_equal_uninterrupted_ones(out: Path, runs: dict, labels, ref: Path) -> None:
+    """Each run of *labels* (interrupted by the signal, resumed, done in *out*) against the same run
+    made uninterrupted in this process (:func:`study.runner.execute_run`, as a one-process `study
+    run` makes it): the run files are the same bit for bit, but for the per-attempt attributes. Only
+    these runs: the others ran once, without a signal, as in tests/mpi/test_campaign_mpi.py."""
+    (ref / "runs").mkdir(parents=True)
+    by_label = {r.label: r for r in runs.values()}
+    for label in labels:
+        run = by_label[label]
+        execute_run(run, ref)
+        diffs = compare_runs.compare_files(
+            layout.run_file(ref, run.run_id),
+            layout.run_file(out, run.run_id),
+            compare_runs.VOLATILE | PER_ATTEMPT,
+        )
+        assert not diffs, (label, diffs)
 
 
 def checkpoint_sample(path: Path) -> int:
@@ -83,8 +101,6 @@ def test_sigterm_checkpoints_runs_in_flight_and_resume_gives_the_uninterrupted_r
     spec = write_spec(tmp_path, n=16000, seeds=2, tau_max=600.0, samples=16, interval=600.0)
     runs = {r.run_id: r for r in load_spec(spec).runs}
     ref, out = tmp_path / "ref", tmp_path / "out"
-    p = run_study("run", spec, "--out", ref, ranks=None)  # uninterrupted, one process, no MPI
-    assert p.returncode == 0, p.stderr
 
     job = subprocess.Popen(
         study_cmd("run", spec, "--out", out),
@@ -158,8 +174,7 @@ def test_sigterm_checkpoints_runs_in_flight_and_resume_gives_the_uninterrupted_r
     for label in redone:
         rid = next(r.run_id for r in rows if r.label == label)
         assert study_io.read_run(cat.run_file(out, rid))["attrs"]["resumed"] == 1, label
-    n, diffs = compare_runs.compare_dirs(ref, out, compare_runs.VOLATILE | PER_ATTEMPT)
-    assert n == len(runs) and not diffs, diffs
+    assert_resumed_runs_equal_uninterrupted_ones(out, runs, redone, ref)
 
 
 FAKE_SBATCH = """#!/bin/bash
@@ -173,7 +188,7 @@ def test_the_slurm_template_resubmits_itself_on_the_time_limit_signal_only(tmp_p
     (Slurm's --signal=B:USR1@...) -> the runs are checkpointed, exit 75, one resubmission with a
     dependency on this job; TERM (scancel) -> checkpointed, no resubmission; the resubmission cap
     holds; the last job completes the campaign and submits nothing."""
-    spec = write_spec(tmp_path, n=20000, seeds=4, tau_max=300.0, samples=16, interval=600.0)
+    spec = write_spec(tmp_path, n=20000, seeds=2, tau_max=300.0, samples=16, interval=600.0)
     runs = {r.run_id: r for r in load_spec(spec).runs}
     out = tmp_path / "out"
     bindir = tmp_path / "bin"

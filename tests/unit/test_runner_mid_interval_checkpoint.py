@@ -1,5 +1,6 @@
 """A long sample interval is checkpointed inside (study.runner.RunSession, at the engine's periodic
-synchronisations), and a run resumed from such a checkpoint equals the uninterrupted run bit for bit.
+synchronisations), on schedule or when a stop is asked for (SIGTERM), and a run resumed from such a
+checkpoint equals the uninterrupted run bit for bit.
 
 An intermediate stop of the engine (``advance_to`` at a time between two samples) shifts the time
 origin and changes the trajectory at round-off level; the synchronisations the event loop makes anyway
@@ -14,7 +15,7 @@ import pytest
 from solver import Scene, Simulation
 from study import io as study_io
 from study import layout
-from study.runner import Bookkeeping, RunSession, execute_run
+from study.runner import INTERRUPTED, Bookkeeping, RunSession, execute_run
 from study.spec import parse_spec
 
 SPEC = """
@@ -86,19 +87,20 @@ def test_a_run_killed_inside_a_sample_interval_resumes_from_there_bit_for_bit(tm
     execute_run(run, ref)  # no checkpoints (interval 1e9)
 
     every = dataclasses.replace(run, checkpoint_interval=0.0)
-    original = RunSession.checkpoint_if_due
+    original = RunSession.at_sync
     calls = []
 
     def checkpoint_then_die(self, advance_start):
-        original(self, advance_start)
+        stop = original(self, advance_start)
         calls.append(self.sim.t)
         if len(calls) == 2:
             raise Interrupt  # a kill right after the second checkpoint inside an interval
+        return stop
 
-    monkeypatch.setattr(RunSession, "checkpoint_if_due", checkpoint_then_die)
+    monkeypatch.setattr(RunSession, "at_sync", checkpoint_then_die)
     with pytest.raises(Interrupt):
         execute_run(every, cut)
-    monkeypatch.setattr(RunSession, "checkpoint_if_due", original)
+    monkeypatch.setattr(RunSession, "at_sync", original)
 
     ckpt = layout.checkpoint_file(cut, run.run_id)
     saved = Simulation.from_checkpoint(ckpt)
@@ -109,6 +111,44 @@ def test_a_run_killed_inside_a_sample_interval_resumes_from_there_bit_for_bit(tm
 
     rec = execute_run(every, cut)
     assert rec.resumed == 1 and rec.samples_done == len(grid)
+    a = study_io.read_run(layout.run_file(ref, run.run_id))["variables"]
+    b = study_io.read_run(layout.run_file(cut, run.run_id))["variables"]
+    assert a.keys() == b.keys()
+    for name in a:
+        np.testing.assert_array_equal(a[name], b[name], err_msg=name)
+
+
+def test_a_stop_requested_inside_a_sample_interval_checkpoints_there_and_resumes_bit_for_bit(tmp_path):
+    """SIGTERM's path (RunSession.should_stop) does not wait for the next sample: the engine stops at
+    its next synchronisation, the run is checkpointed there and comes back pending; resumed, it gives
+    the uninterrupted run file bit for bit."""
+    (run,) = parse_spec(SPEC, "mid.toml").runs
+    ref, cut = tmp_path / "ref", tmp_path / "cut"
+    for d in (ref, cut):
+        (d / "runs").mkdir(parents=True)
+    execute_run(run, ref)
+    grid = run.scene().t_of(run.tau_grid())
+    polls = []
+
+    def should_stop():  # asked for once the last sample interval is under way
+        t = session.sim.t if session.sim is not None else -1.0
+        polls.append(t)
+        return t > grid[-2]
+
+    session = RunSession(run, cut, should_stop=should_stop)
+    rec = session.execute()
+    assert rec.status == "pending" and rec.stop_reason == INTERRUPTED
+    ckpt = layout.checkpoint_file(cut, run.run_id)
+    saved = Simulation.from_checkpoint(ckpt)
+    bk = Bookkeeping.from_extra(saved.checkpoint_extra)
+    assert bk.k == len(grid) - 2 and rec.samples_done == len(grid) - 1
+    assert grid[-2] < saved.t < grid[-1], "not stopped inside the sample interval"
+    assert saved.t == polls[-1] and sum(t > grid[-2] for t in polls) == 1  # stopped at the first sync
+    assert saved.collisions == rec.collisions == session.sim.collisions  # nothing run after it
+    assert not layout.run_file(cut, run.run_id).exists()
+
+    done = execute_run(run, cut)
+    assert done.status == "done" and done.resumed == 1 and not ckpt.exists()
     a = study_io.read_run(layout.run_file(ref, run.run_id))["variables"]
     b = study_io.read_run(layout.run_file(cut, run.run_id))["variables"]
     assert a.keys() == b.keys()

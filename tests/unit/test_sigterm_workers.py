@@ -15,13 +15,15 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT / "tests" / "mpi"))
-sys.path.insert(0, str(ROOT / "tools"))
 
-import compare_runs  # noqa: E402
 import pytest  # noqa: E402
 from mpi_support import TIMEOUT, clean_env, kill_tree, study_cmd  # noqa: E402
 from test_campaign_mpi import catalogue_rows, snapshot_files, write_spec  # noqa: E402
-from test_sigterm_mpi import PER_ATTEMPT, checkpoint_sample, wait_for_a_run_in_flight  # noqa: E402
+from test_sigterm_mpi import (  # noqa: E402
+    assert_resumed_runs_equal_uninterrupted_ones,
+    checkpoint_sample,
+    wait_for_a_run_in_flight,
+)
 
 from solver import Simulation  # noqa: E402
 from study import catalogue as cat  # noqa: E402
@@ -46,8 +48,6 @@ def test_sigterm_on_local_workers_checkpoints_runs_in_flight_and_resume_is_bit_f
     spec = write_spec(tmp_path, n=16000, seeds=2, tau_max=600.0, samples=16, interval=600.0)
     runs = {r.run_id: r for r in load_spec(spec).runs}
     ref, out = tmp_path / "ref", tmp_path / "out"
-    p = _run("run", spec, "--out", ref)  # uninterrupted, one process
-    assert p.returncode == 0, p.stderr
 
     job = subprocess.Popen(
         study_cmd("run", spec, "--out", out, "--workers", 2, ranks=None),
@@ -113,5 +113,4 @@ def test_sigterm_on_local_workers_checkpoints_runs_in_flight_and_resume_is_bit_f
     for label in redone:
         rid = next(r.run_id for r in rows if r.label == label)
         assert study_io.read_run(cat.run_file(out, rid))["attrs"]["resumed"] == 1, label
-    n, diffs = compare_runs.compare_dirs(ref, out, compare_runs.VOLATILE | PER_ATTEMPT)
-    assert n == len(runs) and not diffs, diffs
+    assert_resumed_runs_equal_uninterrupted_ones(out, runs, redone, ref)
