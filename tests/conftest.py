@@ -1,9 +1,31 @@
-"""Test-suite configuration: ``--run-long`` un-skips tests marked ``long``; the ``engine`` fixture."""
+"""Test-suite configuration: ``--run-long`` un-skips tests marked ``long``; the ``engine`` fixture;
+the order in which test files are handed out (longest first); the slowest test files at the end."""
 
+import collections
 import math
 import os
+from pathlib import Path
 
 import pytest
+
+#: Test files that take longest in CI, handed out first: pytest-xdist gives each worker whole files
+#: (``--dist loadfile``) in the order of the collection (``--no-loadscope-reorder``), and a long file
+#: handed out last keeps one worker busy while the others idle. The other files follow, those with
+#: more tests first. Seconds from the per-file summary at the end of a CI run (2-core VM).
+LONGEST_FIRST = (
+    "tests/mpi/test_sigterm_mpi.py",
+    "tests/unit/test_engine.py",
+    "tests/unit/test_engine3d.py",
+    "tests/unit/test_sigterm_workers.py",
+    "tests/validation/test_engine_matches_bruteforce_reference.py",
+    "tests/validation/test_engine_matches_bruteforce_reference_3d.py",
+    "tests/unit/test_bad_input_cli.py",
+    "tests/validation/test_tc_model.py",
+    "tests/validation/test_sonine_a2.py",
+    "tests/unit/test_report.py",
+    "tests/unit/test_report3d.py",
+)
+ROOT = Path(__file__).resolve().parent.parent
 
 
 @pytest.fixture(params=["cells", "lists"])
@@ -27,10 +49,38 @@ def pytest_addoption(parser):
     )
 
 
+def _file_of(item) -> str:
+    return Path(item.path).resolve().relative_to(ROOT).as_posix()
+
+
 def pytest_collection_modifyitems(config, items):
+    missing = [f for f in LONGEST_FIRST if not (ROOT / f).is_file()]
+    if missing:
+        raise pytest.UsageError(f"tests/conftest.py: LONGEST_FIRST names files that do not exist: {missing}")
+    files = collections.Counter(_file_of(item) for item in items)
+    rank = {f: i for i, f in enumerate(LONGEST_FIRST)}
+    # stable: the tests of a file keep their order
+    items.sort(key=lambda item: (rank.get(_file_of(item), len(rank)), -files[_file_of(item)], _file_of(item)))
     if config.getoption("--run-long") or os.environ.get("COOLGAS_RUN_LONG", "") not in ("", "0"):
         return
     skip = pytest.mark.skip(reason="long test: use --run-long (or COOLGAS_RUN_LONG=1)")
     for item in items:
         if "long" in item.keywords:
             item.add_marker(skip)
+
+
+_FILE_SECONDS: collections.Counter = collections.Counter()
+
+
+def pytest_runtest_logreport(report):
+    _FILE_SECONDS[report.nodeid.split("::")[0]] += report.duration
+
+
+def pytest_terminal_summary(terminalreporter):
+    """The 15 test files that took longest (set-up, call and tear-down of all their tests): the
+    numbers behind :data:`LONGEST_FIRST`."""
+    if not _FILE_SECONDS:
+        return
+    terminalreporter.write_sep("=", "slowest 15 test files")
+    for name, seconds in _FILE_SECONDS.most_common(15):
+        terminalreporter.write_line(f"{seconds:8.2f}s {name}")
