@@ -11,11 +11,12 @@ import pytest
 #: Test files that take longest in CI, handed out first: pytest-xdist gives each worker whole files
 #: (``--dist loadfile``) in the order of the collection (``--no-loadscope-reorder``), and a long file
 #: handed out last keeps one worker busy while the others idle. The other files follow, those with
-#: more tests first. Seconds from the per-file summary at the end of a CI run (2-core VM).
+#: more tests first. Seconds from the per-file summary at the end of a CI run (2-core VM). The
+#: first two compile different loop variants (3D; 2D), so the two workers do not compile one twice.
 LONGEST_FIRST = (
+    "tests/unit/test_engine3d.py",
     "tests/mpi/test_sigterm_mpi.py",
     "tests/unit/test_engine.py",
-    "tests/unit/test_engine3d.py",
     "tests/unit/test_sigterm_workers.py",
     "tests/validation/test_engine_matches_bruteforce_reference.py",
     "tests/validation/test_engine_matches_bruteforce_reference_3d.py",
