@@ -58,7 +58,7 @@ EXIT_CODES = (
     (
         EXIT_RESUBMIT,
         "`study run` stopped by SIGTERM (e.g. a batch system's time limit, `sbatch --signal`) with work "
-        "left: every run in flight was checkpointed at its last sample and the catalogue written; run the "
+        "left: every run in flight was checkpointed where it stopped and the catalogue written; run the "
         "same command again (resubmit the job) to continue, bit for bit (jobs/slurm/campaign.sbatch does)",
     ),
     (EXIT_INTERRUPTED, "interrupted by Ctrl-C (a plain `study run`; run it again to resume)"),

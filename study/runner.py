@@ -27,11 +27,11 @@ budget is finished early (``stop_reason``), its later samples stay NaN / -1.
 Stopping (a batch system's time limit): after :func:`request_stop` (the helper process calls it on
 SIGTERM) a session checkpoints at its next chance: a sample time, or the engine's next periodic
 synchronisation inside the sample interval (every ``max(50 N, 1e5)`` events, a few seconds of
-work), except in an interval where a probe's counting window is open, which runs to its sample.
+work), except where a probe's counting window of fixed length is open, which runs to its sample.
 It returns a record with ``status = "pending"`` and ``stop_reason = "interrupted"`` instead of
 finishing: the run continues from that checkpoint, bit for bit, when the campaign is resumed.
 Nothing done before the signal is lost. The wait is one synchronisation interval, or the
-equilibration in progress, or a sample interval with an open window.
+equilibration in progress, or an open window.
 
 :func:`child_main` is the loop of the helper process in which the coordinator runs each rank's
 runs (see :mod:`study.coordinator`).
@@ -308,20 +308,26 @@ class RunSession:
         self.last_checkpoint = self.last_chance = last_ckpt
         self.chance_gap = 0.0
         self.stopped_inside = False
+        # resumed from a checkpoint inside sample interval bk.k + 1: the budgets were checked at
+        # sample bk.k, before that interval began, as in the uninterrupted run
+        inside = float(sim.t) != float(self.t_grid[bk.k])
         for k in range(bk.k + 1, n_samples):
             if self.should_stop():  # after the equilibration, a resume or the sample just taken
                 self.checkpoint()
                 return INTERRUPTED
-            if run.stop.wall_time is not None and self.wall_now() >= run.stop.wall_time:
+            if not inside and run.stop.wall_time is not None and self.wall_now() >= run.stop.wall_time:
                 return "wall_time"
-            if run.stop.collisions is not None and sim.collisions >= run.stop.collisions:
+            if not inside and run.stop.collisions is not None and sim.collisions >= run.stop.collisions:
                 return "collisions"
+            inside = False
             t0 = time.perf_counter()
-            windows = _open_windows(self.probes, sim, float(self.t_grid[k]))
             # a long sample interval is checkpointed inside, at the engine's periodic synchronisations
-            # (bit for bit neutral); not where a probe's window opened in it (resume could not tell)
-            on_sync = None if windows else (lambda _sim, t0=t0: self.at_sync(t0))
-            sim.advance_to(float(self.t_grid[k]), on_sync=on_sync)
+            # (bit for bit neutral), also on the way to a probe's window; not once a window is open
+            # (resume could not tell)
+            on_sync = lambda _sim, t0=t0: self.at_sync(t0)  # noqa: E731
+            windows = _open_windows(self.probes, sim, float(self.t_grid[k]), on_sync)
+            if not self.stopped_inside:
+                sim.advance_to(float(self.t_grid[k]), on_sync=None if windows else on_sync)
             if self.stopped_inside:  # at_sync stopped the engine and checkpointed
                 return INTERRUPTED
             bk.advance_wall_time += time.perf_counter() - t0
@@ -563,14 +569,18 @@ def execute_run(
     return session.execute()
 
 
-def _open_windows(probes: list, sim, t_next: float) -> int:
+def _open_windows(probes: list, sim, t_next: float, on_sync=None) -> int:
     """Stop the simulation where a probe's counting window of fixed length opens before the sample
     at ``t_next`` (:meth:`solver.probes.Probe.window_start`); no stop for the other probes. Returns
-    the number of windows opened."""
+    the number of windows opened. ``on_sync`` is passed to the advance to the first window: if it
+    stops the engine there, no window is opened (0); a resumed run finds the same window start,
+    which lies after the stop."""
     t_prev = float(sim.t)
     stops = sorted((t, i) for i, p in enumerate(probes) if (t := p.window_start(t_prev, t_next)) is not None)
-    for t_open, i in stops:
-        sim.advance_to(t_open)
+    for j, (t_open, i) in enumerate(stops):
+        sim.advance_to(t_open, on_sync=on_sync if j == 0 else None)
+        if sim.t < t_open:  # stopped by on_sync on the way
+            return 0
         probes[i].open_window(sim)
     return len(stops)
 

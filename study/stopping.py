@@ -18,7 +18,8 @@ EXIT_RESUBMIT = 75
 
 
 #: The stop flag of this process: set by :func:`request_stop` (a signal handler), polled by the
-#: coordinator's loops and by a run in flight (:func:`study.runner.execute_run`, at each sample).
+#: coordinator's loops and by a run in flight (:func:`study.runner.execute_run`, at each sample and
+#: at the engine's synchronisations).
 _stop = {"requested": False}
 
 

@@ -51,7 +51,7 @@ def pytest_addoption(parser):
 
 
 def _file_of(item) -> str:
-    return Path(item.path).resolve().relative_to(ROOT).as_posix()
+    return item.nodeid.split("::")[0]
 
 
 def pytest_collection_modifyitems(config, items):

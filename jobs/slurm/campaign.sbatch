@@ -17,7 +17,7 @@
 # sends SIGTERM to this shell: the runs are checkpointed, nothing is resubmitted).
 #
 # The margin (300 s here) must cover a run's equilibration (a stop waits for one in progress; with
-# fixed-length counting windows, also the sample step in progress: docs/campaigns.md, "Slurm and
+# fixed-length counting windows, also an open window: docs/campaigns.md, "Slurm and
 # time limits", shows how to estimate both) plus writing the checkpoints. USR1, not TERM,
 # keeps a time limit apart from a cancellation. `--signal=TERM@300` (without B:) works too: Slurm then
 # signals the ranks directly, they exit with 75 and this script resubmits.

@@ -156,6 +156,70 @@ def test_a_stop_requested_inside_a_sample_interval_checkpoints_there_and_resumes
         np.testing.assert_array_equal(a[name], b[name], err_msg=name)
 
 
+def test_a_run_resumed_inside_a_sample_interval_checks_its_budgets_where_the_uninterrupted_run_did(tmp_path):
+    """The [stop] budgets are checked at sample times. A run resumed inside interval k (from a
+    checkpoint there) must not check them again before sample k: with a collision budget that the
+    stop state already exceeds but sample k - 1 did not, it goes on to sample k as the uninterrupted
+    run does, and the two run files are the same bit for bit."""
+    (free,) = parse_spec(SPEC, "mid.toml").runs
+    probe = tmp_path / "probe"
+    (probe / "runs").mkdir(parents=True)
+    execute_run(free, probe)
+    counts = study_io.read_run(layout.run_file(probe, free.run_id))["variables"]["collisions"]
+    budget = int(counts[-2]) + 1  # above sample -2's count: the uninterrupted run reaches sample -1
+    (run,) = parse_spec(SPEC + f"[stop]\ncollisions = {budget}\n", "mid.toml").runs
+    ref, cut = tmp_path / "ref", tmp_path / "cut"
+    for d in (ref, cut):
+        (d / "runs").mkdir(parents=True)
+    done = execute_run(run, ref)
+    assert done.samples_done == len(counts) and done.stop_reason == "tau_max"
+    grid = run.scene().t_of(run.tau_grid())
+
+    def should_stop():  # the last interval is under way
+        return session.sim is not None and session.sim.t > grid[-2]
+
+    session = RunSession(run, cut, should_stop=should_stop)
+    assert session.execute().status == "pending"
+    saved = Simulation.from_checkpoint(layout.checkpoint_file(cut, run.run_id))
+    assert grid[-2] < saved.t < grid[-1] and saved.collisions >= budget  # past the budget already
+    resumed = execute_run(run, cut)
+    assert resumed.stop_reason == "tau_max" and resumed.samples_done == len(counts)
+    a = study_io.read_run(layout.run_file(ref, run.run_id))["variables"]
+    b = study_io.read_run(layout.run_file(cut, run.run_id))["variables"]
+    for name in a:
+        np.testing.assert_array_equal(a[name], b[name], err_msg=name)
+
+
+def test_a_stop_on_the_way_to_a_fixed_counting_window_resumes_bit_for_bit(tmp_path):
+    """A probe's fixed-length window (collision_counts, window = "fixed") stops the engine at its
+    start; a stop asked for before that start is made there and then, checkpointed, and the resumed
+    run finds the same window start: the same run file bit for bit."""
+    text = SPEC.replace('names = ["energy", "clusters"]', 'names = ["energy", "collision_counts"]')
+    text += '[probes.collision_counts]\nwindow = "fixed"\ndtau = 1.0\n'
+    (run,) = parse_spec(text, "mid.toml").runs
+    ref, cut = tmp_path / "ref", tmp_path / "cut"
+    for d in (ref, cut):
+        (d / "runs").mkdir(parents=True)
+    execute_run(run, ref)
+    tau = run.tau_grid()
+    grid = run.scene().t_of(tau)
+    t_open = float(run.scene().t_of(tau[-1] - 1.0))  # the last window's start
+
+    def should_stop():  # on the way from the second-last sample to the last window
+        return session.sim is not None and session.sim.t > grid[-2]
+
+    session = RunSession(run, cut, should_stop=should_stop)
+    assert session.execute().status == "pending"
+    saved = Simulation.from_checkpoint(layout.checkpoint_file(cut, run.run_id))
+    assert grid[-2] < saved.t < t_open, "not stopped before the window opened"
+    assert execute_run(run, cut).resumed == 1
+    a = study_io.read_run(layout.run_file(ref, run.run_id))["variables"]
+    b = study_io.read_run(layout.run_file(cut, run.run_id))["variables"]
+    assert a.keys() == b.keys()
+    for name in a:
+        np.testing.assert_array_equal(a[name], b[name], err_msg=name)
+
+
 def test_a_checkpoint_is_due_one_chance_before_the_interval_would_pass(monkeypatch):
     """Chances every 3 s, interval 10 s: checkpoints at 9 and 18 s (waiting for 12 s would lose more
     than the interval), never more than 10 s of work behind."""

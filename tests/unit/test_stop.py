@@ -107,7 +107,7 @@ def test_a_stop_before_the_run_starts_leaves_it_untouched(runs, tmp_path):
 
 def _longer(text: str) -> str:
     """Runs of a few seconds (the helper reports progress at most every 0.2 s, the catalogue lags by
-    ~1 s), with short sample steps (a stop waits for the step in progress)."""
+    ~1 s), with short sample steps."""
     for a, b in (("n_particles = 200", "n_particles = 4000"), ("tau_max = 10.0", "tau_max = 300.0")):
         text = text.replace(a, b)
     return text.replace("samples = 6", "samples = 20")
