@@ -1,0 +1,160 @@
+"""Two commits' campaigns side by side, in the same hours, and their wall times (issue 15).
+
+::
+
+    python benchmarks/campaign_side_by_side.py run --tree before=/path/clone-A:/path/venv-A \\
+        --tree after=/path/clone-B:/path/venv-B --out /path/side --until 06:40
+    python benchmarks/campaign_side_by_side.py summary --out /path/side
+
+A campaign's wall time before and after an engine change is only comparable when both ran under
+the same load, and this machine's speed moves by 2-4x between days. So both run at once, one
+``study run SPEC --ranks 1`` each (each commit's own ``SPEC``, default ``jobs/luding2002.toml``,
+from its own checkout and venv), and share the load of the hours they run in. ``run`` starts both
+(or resumes them: a campaign continues from its checkpoints), waits, and at ``--until`` (UTC,
+HH:MM) sends SIGTERM to both at once; a campaign that does not finish in one session is resumed
+by the same command in the next. Each start and exit goes into ``OUT/sessions.log``.
+
+``summary`` reads the sessions and both catalogues (``OUT/NAME/catalogue.sqlite``): per run, its
+wall time and collisions in each campaign (the same run has the same collisions in both when the
+trajectories are the same); per campaign, the summed wall time of its sessions, the collisions done
+(finished runs, and checkpointed ones up to their checkpoint) and their rate. The campaign wall
+time at ``--ranks 1`` is about twice that of ``--ranks 2`` on two free cores; their ratio is the
+comparison. Not a test: pytest does not collect it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as dt
+import signal
+import sqlite3
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+
+def _log(out: Path, *fields) -> None:
+    with open(out / "sessions.log", "a") as f:
+        f.write(" ".join(str(x) for x in fields) + "\n")
+
+
+def _deadline(until: str | None) -> float | None:
+    if until is None:
+        return None
+    hh, mm = (int(x) for x in until.split(":"))
+    now = dt.datetime.now(dt.timezone.utc)
+    t = now.replace(hour=hh, minute=mm, second=0, microsecond=0)
+    if t <= now:
+        t += dt.timedelta(days=1)
+    return t.timestamp()
+
+
+def run(args) -> int:
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    jobs = {}
+    for spec in args.tree:
+        name, _, rest = spec.partition("=")
+        checkout, _, venv = rest.partition(":")
+        if not (name and checkout and venv):
+            sys.exit(f"--tree {spec!r}: expected NAME=CHECKOUT:VENV")
+        cmd = [f"{venv}/bin/study", "run", args.spec, "--ranks", str(args.ranks), "--out", str(out / name)]
+        cmd.append("-q")
+        log = open(out / f"{name}.stderr", "a")
+        jobs[name] = subprocess.Popen(cmd, cwd=checkout, stderr=log, stdout=log, start_new_session=True)
+        _log(out, "START", name, f"{time.time():.3f}", checkout)
+    deadline, signalled = _deadline(args.until), False
+    running = dict(jobs)
+    while running:
+        if deadline is not None and not signalled and time.time() >= deadline:
+            for name, p in running.items():
+                p.send_signal(signal.SIGTERM)  # `study run` passes it on to its ranks
+                _log(out, "SIGTERM", name, f"{time.time():.3f}")
+            signalled = True
+        for name, p in list(running.items()):
+            if p.poll() is not None:
+                _log(out, "EXIT", name, p.returncode, f"{time.time():.3f}")
+                del running[name]
+        time.sleep(1.0)
+    return 0
+
+
+def _sessions(out: Path) -> dict:
+    """Per campaign: the summed wall time of its sessions (START to EXIT), their number."""
+    started, total = {}, {}
+    exits = []
+    for line in (out / "sessions.log").read_text().splitlines():
+        f = line.split()
+        if f[0] == "START":
+            started[f[1]] = float(f[2])
+        elif f[0] == "EXIT":
+            exits.append((f[1], float(f[3])))
+            t0 = started.pop(f[1])
+            s, n = total.get(f[1], (0.0, 0))
+            total[f[1]] = (s + float(f[3]) - t0, n + 1)
+    for name, t0 in started.items():  # still running
+        s, n = total.get(name, (0.0, 0))
+        total[name] = (s + time.time() - t0, n + 1)
+    return total
+
+
+_COLUMNS = ("label", "status", "wall_time", "collisions", "equilibration_collisions", "probe_wall_time")
+
+
+def _rows(path: Path) -> dict:
+    """label -> (status, wall_time, collisions, equilibration_collisions, probe_wall_time); a column
+    an older commit's catalogue lacks is None."""
+    with sqlite3.connect(f"file:{path}?mode=ro", uri=True) as db:
+        have = {r[1] for r in db.execute("PRAGMA table_info(runs)")}
+        cols = ", ".join(c if c in have else "NULL" for c in _COLUMNS)
+        return {r[0]: r[1:] for r in db.execute(f"SELECT {cols} FROM runs")}
+
+
+def summary(args) -> int:
+    out = Path(args.out)
+    sessions = _sessions(out)
+    names = sorted(sessions)
+    cats = {n: _rows(out / n / "catalogue.sqlite") for n in names}
+    labels = sorted(set().union(*cats.values()), key=lambda s: (len(s), s))
+    head = " | ".join(f"{n}: status, wall s, collisions" for n in names)
+    print(f"| run | {head} |")
+    print("|---" * (1 + len(names)) + "|")
+    for label in labels:
+        cells = []
+        for n in names:
+            st, wall, coll, _eq, _probe = cats[n].get(label, ("-", None, None, None, None))
+            cells.append(f"{st}, {wall or 0:.0f}, {coll or 0:.4g}")
+        print(f"| {label} | " + " | ".join(cells) + " |")
+    print()
+    for n in names:
+        wall, k = sessions[n]
+        rows = cats[n].values()
+        done = [r for r in rows if r[0] == "done"]
+        coll = sum((r[2] or 0) + (r[3] or 0) for r in rows if r[2])
+        print(
+            f"{n}: {len(done)}/{len(rows)} runs done, {k} session(s), {wall:.0f} s of wall time, "
+            f"{coll:.4g} pair collisions done (with equilibrations), {coll / wall / 1e6:.3f} M/s; "
+            f"run wall time of the finished runs {sum(r[1] for r in done):.0f} s, "
+            f"probes {sum(r[4] or 0 for r in done):.0f} s of it"
+        )
+    return 0
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    r = sub.add_parser("run", help="start or resume both campaigns; SIGTERM both at --until")
+    r.add_argument("--tree", action="append", required=True, help="NAME=CHECKOUT:VENV (twice)")
+    r.add_argument("--out", required=True)
+    r.add_argument("--spec", default="jobs/luding2002.toml", help="relative to each checkout")
+    r.add_argument("--ranks", type=int, default=1)
+    r.add_argument("--until", help="UTC HH:MM: SIGTERM both then")
+    s = sub.add_parser("summary", help="the sessions' wall times and both catalogues")
+    s.add_argument("--out", required=True)
+    args = ap.parse_args(argv)
+    return run(args) if args.cmd == "run" else summary(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
