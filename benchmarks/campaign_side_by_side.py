@@ -132,11 +132,12 @@ def summary(args) -> int:
         rows = cats[n].values()
         done = [r for r in rows if r[0] == "done"]
         coll = sum((r[2] or 0) + (r[3] or 0) for r in rows if r[2])
+        probes = [r[4] for r in done if r[4] is not None]
         print(
             f"{n}: {len(done)}/{len(rows)} runs done, {k} session(s), {wall:.0f} s of wall time, "
             f"{coll:.4g} pair collisions done (with equilibrations), {coll / wall / 1e6:.3f} M/s; "
-            f"run wall time of the finished runs {sum(r[1] for r in done):.0f} s, "
-            f"probes {sum(r[4] or 0 for r in done):.0f} s of it"
+            f"run wall time of the finished runs {sum(r[1] for r in done):.0f} s, probes "
+            + (f"{sum(probes):.0f} s of it" if len(probes) == len(done) else "not recorded")
         )
     return 0
 
