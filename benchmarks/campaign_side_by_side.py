@@ -12,7 +12,9 @@ the same load, and this machine's speed moves by 2-4x between days. So both run 
 from its own checkout and venv), and share the load of the hours they run in. ``run`` starts both
 (or resumes them: a campaign continues from its checkpoints), waits, and at ``--until`` (UTC,
 HH:MM) sends SIGTERM to both at once; a campaign that does not finish in one session is resumed
-by the same command in the next. Each start and exit goes into ``OUT/sessions.log``.
+by the same command in the next. Each start and exit goes into ``OUT/sessions.log``. When one
+campaign is done and the other is not, the done one is started again into ``OUT/NAME.load`` (not
+measured, killed at the end), so the other one finishes under the same load it began under.
 
 ``summary`` reads the sessions and both catalogues (``OUT/NAME/catalogue.sqlite``): per run, its
 wall time and collisions in each campaign (the same run has the same collisions in both when the
@@ -26,6 +28,8 @@ from __future__ import annotations
 
 import argparse
 import datetime as dt
+import os
+import shutil
 import signal
 import sqlite3
 import subprocess
@@ -53,7 +57,7 @@ def _deadline(until: str | None) -> float | None:
 def run(args) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    jobs = {}
+    jobs, commands, cwd = {}, {}, {}
     for spec in args.tree:
         name, _, rest = spec.partition("=")
         checkout, _, venv = rest.partition(":")
@@ -61,11 +65,12 @@ def run(args) -> int:
             sys.exit(f"--tree {spec!r}: expected NAME=CHECKOUT:VENV")
         cmd = [f"{venv}/bin/study", "run", args.spec, "--ranks", str(args.ranks), "--out", str(out / name)]
         cmd.append("-q")
+        commands[name], cwd[name] = cmd, checkout
         log = open(out / f"{name}.stderr", "a")
         jobs[name] = subprocess.Popen(cmd, cwd=checkout, stderr=log, stdout=log, start_new_session=True)
         _log(out, "START", name, f"{time.time():.3f}", checkout)
     deadline, signalled = _deadline(args.until), False
-    running = dict(jobs)
+    running, loads = dict(jobs), {}
     while running:
         if deadline is not None and not signalled and time.time() >= deadline:
             for name, p in running.items():
@@ -76,7 +81,24 @@ def run(args) -> int:
             if p.poll() is not None:
                 _log(out, "EXIT", name, p.returncode, f"{time.time():.3f}")
                 del running[name]
+                if p.returncode == 0 and running and not signalled:
+                    # done first: the same campaign again, into a scratch directory, keeps the load
+                    # under which the other one runs the same (not measured)
+                    scratch = out / f"{name}.load"
+                    shutil.rmtree(scratch, ignore_errors=True)
+                    cmd = [*commands[name][:-3], "--out", str(scratch), "-q"]
+                    loads[name] = subprocess.Popen(
+                        cmd,
+                        cwd=cwd[name],
+                        stdout=subprocess.DEVNULL,
+                        stderr=subprocess.DEVNULL,
+                        start_new_session=True,
+                    )
+                    _log(out, "LOAD", name, f"{time.time():.3f}")
         time.sleep(1.0)
+    for p in loads.values():
+        if p.poll() is None:
+            os.killpg(p.pid, signal.SIGKILL)
     return 0
 
 
