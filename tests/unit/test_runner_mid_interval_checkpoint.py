@@ -11,6 +11,7 @@ import dataclasses
 
 import numpy as np
 import pytest
+from test_stop import _dirs, _same_series
 
 from solver import Scene, Simulation
 from study import io as study_io
@@ -81,9 +82,7 @@ def test_stopping_at_a_synchronisation_is_neutral_and_an_intermediate_stop_is_no
 
 def test_a_run_killed_inside_a_sample_interval_resumes_from_there_bit_for_bit(tmp_path, monkeypatch):
     (run,) = parse_spec(SPEC, "mid.toml").runs
-    ref, cut = tmp_path / "ref", tmp_path / "cut"
-    for d in (ref, cut):
-        (d / "runs").mkdir(parents=True)
+    ref, cut = _dirs(tmp_path, "ref", "cut")
     execute_run(run, ref)  # no checkpoints (interval 1e9)
 
     every = dataclasses.replace(run, checkpoint_interval=0.0)
@@ -111,11 +110,7 @@ def test_a_run_killed_inside_a_sample_interval_resumes_from_there_bit_for_bit(tm
 
     rec = execute_run(every, cut)
     assert rec.resumed == 1 and rec.samples_done == len(grid)
-    a = study_io.read_run(layout.run_file(ref, run.run_id))["variables"]
-    b = study_io.read_run(layout.run_file(cut, run.run_id))["variables"]
-    assert a.keys() == b.keys()
-    for name in a:
-        np.testing.assert_array_equal(a[name], b[name], err_msg=name)
+    _same_series(ref, cut, run)
 
 
 def test_a_stop_requested_inside_a_sample_interval_checkpoints_there_and_resumes_bit_for_bit(tmp_path):
@@ -123,9 +118,7 @@ def test_a_stop_requested_inside_a_sample_interval_checkpoints_there_and_resumes
     its next synchronisation, the run is checkpointed there and comes back pending; resumed, it gives
     the uninterrupted run file bit for bit."""
     (run,) = parse_spec(SPEC, "mid.toml").runs
-    ref, cut = tmp_path / "ref", tmp_path / "cut"
-    for d in (ref, cut):
-        (d / "runs").mkdir(parents=True)
+    ref, cut = _dirs(tmp_path, "ref", "cut")
     execute_run(run, ref)
     grid = run.scene().t_of(run.tau_grid())
     polls = []
@@ -149,11 +142,7 @@ def test_a_stop_requested_inside_a_sample_interval_checkpoints_there_and_resumes
 
     done = execute_run(run, cut)
     assert done.status == "done" and done.resumed == 1 and not ckpt.exists()
-    a = study_io.read_run(layout.run_file(ref, run.run_id))["variables"]
-    b = study_io.read_run(layout.run_file(cut, run.run_id))["variables"]
-    assert a.keys() == b.keys()
-    for name in a:
-        np.testing.assert_array_equal(a[name], b[name], err_msg=name)
+    _same_series(ref, cut, run)
 
 
 def test_a_run_resumed_inside_a_sample_interval_checks_its_budgets_where_the_uninterrupted_run_did(tmp_path):
@@ -162,15 +151,12 @@ def test_a_run_resumed_inside_a_sample_interval_checks_its_budgets_where_the_uni
     stop state already exceeds but sample k - 1 did not, it goes on to sample k as the uninterrupted
     run does, and the two run files are the same bit for bit."""
     (free,) = parse_spec(SPEC, "mid.toml").runs
-    probe = tmp_path / "probe"
-    (probe / "runs").mkdir(parents=True)
+    (probe,) = _dirs(tmp_path, "probe")
     execute_run(free, probe)
     counts = study_io.read_run(layout.run_file(probe, free.run_id))["variables"]["collisions"]
     budget = int(counts[-2]) + 1  # above sample -2's count: the uninterrupted run reaches sample -1
     (run,) = parse_spec(SPEC + f"[stop]\ncollisions = {budget}\n", "mid.toml").runs
-    ref, cut = tmp_path / "ref", tmp_path / "cut"
-    for d in (ref, cut):
-        (d / "runs").mkdir(parents=True)
+    ref, cut = _dirs(tmp_path, "ref", "cut")
     done = execute_run(run, ref)
     assert done.samples_done == len(counts) and done.stop_reason == "tau_max"
     grid = run.scene().t_of(run.tau_grid())
@@ -184,10 +170,7 @@ def test_a_run_resumed_inside_a_sample_interval_checks_its_budgets_where_the_uni
     assert grid[-2] < saved.t < grid[-1] and saved.collisions >= budget  # past the budget already
     resumed = execute_run(run, cut)
     assert resumed.stop_reason == "tau_max" and resumed.samples_done == len(counts)
-    a = study_io.read_run(layout.run_file(ref, run.run_id))["variables"]
-    b = study_io.read_run(layout.run_file(cut, run.run_id))["variables"]
-    for name in a:
-        np.testing.assert_array_equal(a[name], b[name], err_msg=name)
+    _same_series(ref, cut, run)
 
 
 def test_a_stop_on_the_way_to_a_fixed_counting_window_resumes_bit_for_bit(tmp_path):
@@ -197,9 +180,7 @@ def test_a_stop_on_the_way_to_a_fixed_counting_window_resumes_bit_for_bit(tmp_pa
     text = SPEC.replace('names = ["energy", "clusters"]', 'names = ["energy", "collision_counts"]')
     text += '[probes.collision_counts]\nwindow = "fixed"\ndtau = 1.0\n'
     (run,) = parse_spec(text, "mid.toml").runs
-    ref, cut = tmp_path / "ref", tmp_path / "cut"
-    for d in (ref, cut):
-        (d / "runs").mkdir(parents=True)
+    ref, cut = _dirs(tmp_path, "ref", "cut")
     execute_run(run, ref)
     tau = run.tau_grid()
     grid = run.scene().t_of(tau)
@@ -213,11 +194,7 @@ def test_a_stop_on_the_way_to_a_fixed_counting_window_resumes_bit_for_bit(tmp_pa
     saved = Simulation.from_checkpoint(layout.checkpoint_file(cut, run.run_id))
     assert grid[-2] < saved.t < t_open, "not stopped before the window opened"
     assert execute_run(run, cut).resumed == 1
-    a = study_io.read_run(layout.run_file(ref, run.run_id))["variables"]
-    b = study_io.read_run(layout.run_file(cut, run.run_id))["variables"]
-    assert a.keys() == b.keys()
-    for name in a:
-        np.testing.assert_array_equal(a[name], b[name], err_msg=name)
+    _same_series(ref, cut, run)
 
 
 def test_a_checkpoint_is_due_one_chance_before_the_interval_would_pass(monkeypatch):
