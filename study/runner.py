@@ -247,6 +247,7 @@ class RunSession:
             self.history = [self.session_line(start_unix, None)]
         else:
             self.history = self.earlier_sessions() + [self.session_line(start_unix, self.bk.k)]
+            self.report(self.bk.k, "cooling")  # the catalogue shows the progress resumed from
 
     def resume(self) -> bool:
         """Restore the engine, series, probe states and bookkeeping from the checkpoint; False (and

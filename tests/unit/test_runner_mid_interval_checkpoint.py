@@ -140,8 +140,12 @@ def test_a_stop_requested_inside_a_sample_interval_checkpoints_there_and_resumes
     assert saved.collisions == rec.collisions == session.sim.collisions  # nothing run after it
     assert not layout.run_file(cut, run.run_id).exists()
 
-    done = execute_run(run, cut)
+    reports = []
+    done = execute_run(run, cut, progress=reports.append)
     assert done.status == "done" and done.resumed == 1 and not ckpt.exists()
+    # the resumed session reports where it resumed before it advances (the catalogue's progress)
+    assert reports[0].k == bk.k and reports[0].fraction > 0 and reports[0].attempt_collisions == 0
+    assert reports[0].collisions == bk.equilibration_collisions + saved.collisions
     _same_series(ref, cut, run)
 
 
