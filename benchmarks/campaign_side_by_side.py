@@ -54,6 +54,22 @@ def _deadline(until: str | None) -> float | None:
     return t.timestamp()
 
 
+def _children(pid: int, name: str) -> list[int]:
+    """The child processes of *pid* whose command line contains *name* (Linux /proc)."""
+    try:
+        kids = Path(f"/proc/{pid}/task/{pid}/children").read_text().split()
+    except OSError:
+        return []
+    out = []
+    for k in kids:
+        try:
+            if name in Path(f"/proc/{k}/cmdline").read_bytes().decode(errors="replace"):
+                out.append(int(k))
+        except OSError:
+            pass
+    return out
+
+
 def run(args) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -74,7 +90,11 @@ def run(args) -> int:
     while running:
         if deadline is not None and not signalled and time.time() >= deadline:
             for name, p in running.items():
-                p.send_signal(signal.SIGTERM)  # `study run` passes it on to its ranks
+                # to its mpiexec, as a batch system's trap does: an older `study run --ranks N`
+                # (e654fc0) dies of SIGTERM itself without passing it on, and its ranks then lose
+                # their run in flight (written to a closed pipe)
+                for pid in _children(p.pid, "mpiexec") or [p.pid]:
+                    os.kill(pid, signal.SIGTERM)
                 _log(out, "SIGTERM", name, f"{time.time():.3f}")
             signalled = True
         for name, p in list(running.items()):
@@ -103,12 +123,15 @@ def run(args) -> int:
 
 
 def _sessions(out: Path) -> dict:
-    """Per campaign: the summed wall time of its sessions (START to EXIT), their number."""
+    """Per campaign: the summed wall time of its sessions (START to EXIT, less LOST), their number."""
     started, total = {}, {}
     exits = []
+    lost = {}
     for line in (out / "sessions.log").read_text().splitlines():
         f = line.split()
-        if f[0] == "START":
+        if f[0] == "LOST":  # LOST NAME SECONDS why: wall time of work lost and redone, not counted
+            lost[f[1]] = lost.get(f[1], 0.0) + float(f[2])
+        elif f[0] == "START":
             started[f[1]] = float(f[2])
         elif f[0] == "EXIT":
             exits.append((f[1], float(f[3])))
@@ -118,7 +141,7 @@ def _sessions(out: Path) -> dict:
     for name, t0 in started.items():  # still running
         s, n = total.get(name, (0.0, 0))
         total[name] = (s + time.time() - t0, n + 1)
-    return total
+    return {name: (s - lost.get(name, 0.0), n) for name, (s, n) in total.items()}
 
 
 _COLUMNS = ("label", "status", "wall_time", "collisions", "equilibration_collisions", "probe_wall_time")
