@@ -11,20 +11,24 @@ import pytest
 #: Test files that take longest in CI, handed out first: pytest-xdist gives each worker whole files
 #: (``--dist loadfile``) in the order of the collection (``--no-loadscope-reorder``), and a long file
 #: handed out last keeps one worker busy while the others idle. The other files follow, those with
-#: more tests first. Seconds from the per-file summary at the end of a CI run (2-core VM). The
-#: first two compile different loop variants (3D; 2D), so the two workers do not compile one twice.
+#: more tests first. Seconds: the per-file summary of a CI run on the 2-core VM (2026-12-17,
+#: `CI=true bash .ci/run`, tests 911 s); the first two compile different loop variants (2D; 3D).
 LONGEST_FIRST = (
-    "tests/unit/test_engine3d.py",
-    "tests/mpi/test_sigterm_mpi.py",
-    "tests/unit/test_engine.py",
-    "tests/unit/test_sigterm_workers.py",
-    "tests/validation/test_engine_matches_bruteforce_reference.py",
-    "tests/validation/test_engine_matches_bruteforce_reference_3d.py",
-    "tests/unit/test_bad_input_cli.py",
-    "tests/validation/test_tc_model.py",
-    "tests/validation/test_sonine_a2.py",
-    "tests/unit/test_report.py",
-    "tests/unit/test_report3d.py",
+    "tests/mpi/test_sigterm_mpi.py",  # 321 s
+    "tests/unit/test_engine3d.py",  # 247
+    "tests/unit/test_report.py",  # 113
+    "tests/unit/test_report3d.py",  # 91
+    "tests/unit/test_engine.py",  # 91
+    "tests/unit/test_sigterm_workers.py",  # 88
+    "tests/stress/test_stress_3d.py",  # 87
+    "tests/validation/test_engine_matches_bruteforce_reference_3d.py",  # 87
+    "tests/validation/test_engine_matches_bruteforce_reference.py",  # 57
+    "tests/unit/test_bad_input_cli.py",  # 53
+    "tests/unit/test_probe_cost.py",  # 47
+    "tests/validation/test_sonine_a2.py",  # 45
+    "tests/unit/test_html_report.py",  # 44
+    "tests/unit/test_analysis_counts_velocity.py",  # 40
+    "tests/mpi/test_campaign_mpi.py",  # 35
 )
 ROOT = Path(__file__).resolve().parent.parent
 
