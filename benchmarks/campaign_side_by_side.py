@@ -73,17 +73,22 @@ def _children(pid: int, name: str) -> list[int]:
 def run(args) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    jobs, commands, cwd = {}, {}, {}
+    jobs, study, cwd = {}, {}, {}
     for spec in args.tree:
         name, _, rest = spec.partition("=")
         checkout, _, venv = rest.partition(":")
         if not (name and checkout and venv):
             sys.exit(f"--tree {spec!r}: expected NAME=CHECKOUT:VENV")
-        cmd = [f"{venv}/bin/study", "run", args.spec, "--ranks", str(args.ranks), "--out", str(out / name)]
-        cmd.append("-q")
-        commands[name], cwd[name] = cmd, checkout
-        log = open(out / f"{name}.stderr", "a")
-        jobs[name] = subprocess.Popen(cmd, cwd=checkout, stderr=log, stdout=log, start_new_session=True)
+        study[name] = [f"{venv}/bin/study", "run", args.spec, "--ranks", str(args.ranks)]
+        cwd[name] = checkout
+        with open(out / f"{name}.stderr", "a") as log:
+            jobs[name] = subprocess.Popen(
+                [*study[name], "--out", str(out / name), "-q"],
+                cwd=checkout,
+                stderr=log,
+                stdout=log,
+                start_new_session=True,
+            )
         _log(out, "START", name, f"{time.time():.3f}", checkout)
     deadline, signalled = _deadline(args.until), False
     running, loads = dict(jobs), {}
@@ -106,9 +111,8 @@ def run(args) -> int:
                     # under which the other one runs the same (not measured)
                     scratch = out / f"{name}.load"
                     shutil.rmtree(scratch, ignore_errors=True)
-                    cmd = [*commands[name][:-3], "--out", str(scratch), "-q"]
                     loads[name] = subprocess.Popen(
-                        cmd,
+                        [*study[name], "--out", str(scratch), "-q"],
                         cwd=cwd[name],
                         stdout=subprocess.DEVNULL,
                         stderr=subprocess.DEVNULL,
@@ -124,9 +128,7 @@ def run(args) -> int:
 
 def _sessions(out: Path) -> dict:
     """Per campaign: the summed wall time of its sessions (START to EXIT, less LOST), their number."""
-    started, total = {}, {}
-    exits = []
-    lost = {}
+    started, total, lost = {}, {}, {}
     for line in (out / "sessions.log").read_text().splitlines():
         f = line.split()
         if f[0] == "LOST":  # LOST NAME SECONDS why: wall time of work lost and redone, not counted
@@ -134,7 +136,6 @@ def _sessions(out: Path) -> dict:
         elif f[0] == "START":
             started[f[1]] = float(f[2])
         elif f[0] == "EXIT":
-            exits.append((f[1], float(f[3])))
             t0 = started.pop(f[1])
             s, n = total.get(f[1], (0.0, 0))
             total[f[1]] = (s + float(f[3]) - t0, n + 1)
