@@ -54,18 +54,18 @@ def pytest_addoption(parser):
     )
 
 
-def _file_of(item) -> str:
-    return item.nodeid.split("::")[0]
+def _file_of(nodeid: str) -> str:
+    return nodeid.split("::")[0]
 
 
 def pytest_collection_modifyitems(config, items):
     missing = [f for f in LONGEST_FIRST if not (ROOT / f).is_file()]
     if missing:
         raise pytest.UsageError(f"tests/conftest.py: LONGEST_FIRST names files that do not exist: {missing}")
-    files = collections.Counter(_file_of(item) for item in items)
+    files = collections.Counter(_file_of(item.nodeid) for item in items)
     rank = {f: i for i, f in enumerate(LONGEST_FIRST)}
     # stable: the tests of a file keep their order
-    items.sort(key=lambda item: (rank.get(_file_of(item), len(rank)), -files[_file_of(item)], _file_of(item)))
+    items.sort(key=lambda item: (rank.get(f := _file_of(item.nodeid), len(rank)), -files[f], f))
     if config.getoption("--run-long") or os.environ.get("COOLGAS_RUN_LONG", "") not in ("", "0"):
         return
     skip = pytest.mark.skip(reason="long test: use --run-long (or COOLGAS_RUN_LONG=1)")
@@ -78,7 +78,7 @@ _FILE_SECONDS: collections.Counter = collections.Counter()
 
 
 def pytest_runtest_logreport(report):
-    _FILE_SECONDS[report.nodeid.split("::")[0]] += report.duration
+    _FILE_SECONDS[_file_of(report.nodeid)] += report.duration
 
 
 def pytest_terminal_summary(terminalreporter):
