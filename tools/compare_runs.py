@@ -1,6 +1,6 @@
 """Compare two campaign directories run file by run file, bit for bit.
 
-    python tools/compare_runs.py DIR_A DIR_B [--ignore-attr NAME ...] [--data-only]
+    python tools/compare_runs.py DIR_A DIR_B [--ignore-attr NAME ...] [--data-only] [--by-label]
 
 Every run file of ``DIR_A/runs`` must exist in ``DIR_B/runs`` (same run id) and the reverse. For each
 pair, every variable (dimensions, dtype, values bit for bit, including NaN patterns and fill values) and
@@ -17,6 +17,11 @@ a CF bounds variable that one file has and the other lacks (the bin edges of a c
 have, named by its ``bounds`` attribute). Values, dimensions, dtypes and global attributes stay
 strict. Use it to check a change of the files' metadata (CF conventions) that must not touch data.
 
+``--by-label`` pairs the run files by their label in each campaign's catalogue (``grid[3]``,
+``DIR/catalogue.sqlite``) instead of by run id: for two campaigns whose specs differ in a setting
+that enters the run id (a probe's binning, say) but not the runs' trajectories. The run id itself
+and the settings that differ then show as differing global attributes.
+
 This is how a change that is not meant to change physics is checked: run ``jobs/demo.toml`` before and
 after, and compare (docs/architecture.md, "Checking a change").
 """
@@ -24,6 +29,7 @@ after, and compare (docs/architecture.md, "Checking a change").
 from __future__ import annotations
 
 import argparse
+import sqlite3
 import sys
 from pathlib import Path
 
@@ -127,9 +133,24 @@ def compare_files(pa: Path, pb: Path, ignore: set[str], data_only: bool = False)
     return diffs
 
 
-def compare_dirs(a: Path, b: Path, ignore: set[str], data_only: bool = False) -> tuple[int, list[str]]:
-    fa = {p.name: p for p in (a / "runs").glob("*.nc")}
-    fb = {p.name: p for p in (b / "runs").glob("*.nc")}
+def _files_by_label(d: Path) -> dict[str, Path]:
+    """``label -> runs/<run_id>.nc`` for the run files of campaign directory *d* its catalogue names."""
+    cat = d / "catalogue.sqlite"
+    if not cat.is_file():
+        raise SystemExit(f"compare_runs: --by-label needs {cat}, which does not exist")
+    with sqlite3.connect(f"file:{cat}?mode=ro", uri=True) as con:
+        rows = con.execute("SELECT label, run_id FROM runs").fetchall()
+    return {label: d / "runs" / f"{rid}.nc" for label, rid in rows if (d / "runs" / f"{rid}.nc").is_file()}
+
+
+def compare_dirs(
+    a: Path, b: Path, ignore: set[str], data_only: bool = False, by_label: bool = False
+) -> tuple[int, list[str]]:
+    if by_label:
+        fa, fb = _files_by_label(a), _files_by_label(b)
+    else:
+        fa = {p.name: p for p in (a / "runs").glob("*.nc")}
+        fb = {p.name: p for p in (b / "runs").glob("*.nc")}
     out = [f"{n}: only in {a}" for n in sorted(set(fa) - set(fb))]
     out += [f"{n}: only in {b}" for n in sorted(set(fb) - set(fa))]
     for n in sorted(set(fa) & set(fb)):
@@ -147,8 +168,13 @@ def main(argv=None) -> int:
         action="store_true",
         help="leave out variable attributes and CF bounds variables present on one side only",
     )
+    p.add_argument(
+        "--by-label",
+        action="store_true",
+        help="pair the run files by their label in each catalogue, not by run id",
+    )
     args = p.parse_args(argv)
-    n, diffs = compare_dirs(args.a, args.b, VOLATILE | set(args.ignore_attr), args.data_only)
+    n, diffs = compare_dirs(args.a, args.b, VOLATILE | set(args.ignore_attr), args.data_only, args.by_label)
     for d in diffs:
         print(d)
     what = "data " if args.data_only else ""

@@ -1,12 +1,14 @@
 """tools/compare_runs.py: strict by default; per-particle arrays that moved from a global attribute
 (files of earlier versions) to a variable count as the same data; ``--data-only`` leaves out variable
-attributes and bounds variables of shared coordinates, but never values."""
+attributes and bounds variables of shared coordinates, but never values; ``--by-label`` pairs files by
+their catalogue label."""
 
 import sys
 from pathlib import Path
 
 import netCDF4
 import numpy as np
+import pytest
 
 from study import io as study_io
 
@@ -18,8 +20,8 @@ RUN = "a" * 64
 D = np.array([1e-3, 1.4e-3, 1e-3])
 
 
-def _write(directory: Path, *, bounds: bool, diameters=D, energy_units="1", energy=(1.0, 0.5)):
-    path = directory / "runs" / f"{RUN}.nc"
+def _write(directory: Path, *, bounds: bool, diameters=D, energy_units="1", energy=(1.0, 0.5), run=RUN):
+    path = directory / "runs" / f"{run}.nc"
     path.parent.mkdir(parents=True)
     x_attrs = {"units": "1", "long_name": "x", **({"bounds": "x_bounds"} if bounds else {})}
     variables = {"energy": (("tau",), np.array(energy), {"units": energy_units, "long_name": "E"})}
@@ -29,7 +31,7 @@ def _write(directory: Path, *, bounds: bool, diameters=D, energy_units="1", ener
         path,
         coords={"tau": (np.array([0.0, 1.0]), {"units": "1"}), "x": (np.array([0.5, 1.5]), x_attrs)},
         variables=variables,
-        attrs={"run_id": RUN, "diameters": diameters},
+        attrs={"run_id": run, "diameters": diameters},
     )
     return path
 
@@ -73,3 +75,29 @@ def test_data_only_leaves_out_metadata_but_not_values(tmp_path):
     assert diffs == [f"{RUN}.nc: variable 'energy': values differ"]
     assert compare_runs.main([str(a), str(b), "--data-only"]) == 0
     assert compare_runs.main([str(a), str(b)]) == 1
+
+
+def _catalogue(directory: Path, rows):
+    import sqlite3
+
+    with sqlite3.connect(directory / "catalogue.sqlite") as con:
+        con.execute("CREATE TABLE runs (run_id TEXT PRIMARY KEY, label TEXT)")
+        con.executemany("INSERT INTO runs VALUES (?, ?)", rows)
+
+
+def test_by_label_pairs_runs_whose_ids_differ(tmp_path):
+    a, b = tmp_path / "a", tmp_path / "b"
+    _write(a, bounds=False)
+    other = "b" * 64
+    _write(b, bounds=False, energy=(1.0, 0.25), run=other)
+    n, diffs = _compare(a, b)  # by run id: nothing pairs up
+    assert n == 0 and len(diffs) == 2 and all("only in" in d for d in diffs)
+    with pytest.raises(SystemExit, match="catalogue.sqlite"):
+        compare_runs.compare_dirs(a, b, compare_runs.VOLATILE, by_label=True)
+    _catalogue(a, [(RUN, "grid[0]")])
+    _catalogue(b, [(other, "grid[0]"), ("c" * 64, "grid[1]")])  # grid[1] has no file yet: not paired
+    n, diffs = compare_runs.compare_dirs(a, b, compare_runs.VOLATILE, by_label=True)
+    assert n == 1
+    assert "grid[0]: variable 'energy': values differ" in diffs
+    assert any(d.startswith("grid[0]: global attribute 'run_id'") for d in diffs)
+    assert compare_runs.main([str(a), str(b), "--by-label"]) == 1
