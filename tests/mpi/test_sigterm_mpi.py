@@ -188,8 +188,7 @@ def test_the_slurm_template_resubmits_itself_on_the_time_limit_signal_only(tmp_p
     (Slurm's --signal=B:USR1@...) -> the runs are checkpointed, exit 75, one resubmission with a
     dependency on this job; TERM (scancel) -> checkpointed, no resubmission; the resubmission cap
     holds; the last job completes the campaign and submits nothing."""
-    # 6 runs: a resumed run reports progress only from its next sample, so the third signal may have
-    # to wait for an unstarted run
+    # 6 runs, so that the third signal still finds runs left to do on a quick machine
     spec = write_spec(tmp_path, n=20000, seeds=3, tau_max=300.0, samples=16, interval=600.0)
     runs = {r.run_id: r for r in load_spec(spec).runs}
     out = tmp_path / "out"
