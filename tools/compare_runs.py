@@ -138,8 +138,11 @@ def _files_by_label(d: Path) -> dict[str, Path]:
     cat = d / "catalogue.sqlite"
     if not cat.is_file():
         raise SystemExit(f"compare_runs: --by-label needs {cat}, which does not exist")
-    with sqlite3.connect(f"file:{cat}?mode=ro", uri=True) as con:
+    con = sqlite3.connect(f"file:{cat}?mode=ro", uri=True)
+    try:
         rows = con.execute("SELECT label, run_id FROM runs").fetchall()
+    finally:
+        con.close()
     return {label: d / "runs" / f"{rid}.nc" for label, rid in rows if (d / "runs" / f"{rid}.nc").is_file()}
 
 
