@@ -1005,9 +1005,6 @@ def predict_nl(P, Q, I, i, t, nbr, cf, L, rs):
                 ts = (disc - b) / v2
     Q[i, XT] = t + ts
     # --- collisions with the list members
-    Q[i, CT] = math.inf
-    I[i, CP] = -1
-    I[i, CPC] = 0
     hl = 0.5 * L
     ri = P[i, RAD]
     best = math.inf
@@ -1050,11 +1047,15 @@ def predict_nl(P, Q, I, i, t, nbr, cf, L, rs):
                         best = s
                         bp = k
                         bpc = I[k, CC]
+    # stored unconditionally (none found: CT = inf, CP = -1, CPC = 0), as in predict3: stores in a
+    # branch kept numba's increfs and decrefs of the arrays per call (docs/performance-notes.md)
+    ct = math.inf
     if bp >= 0:
-        Q[i, CT] = t + best
-        I[i, CP] = bp
-        I[i, CPC] = bpc
-    return min(Q[i, CT], Q[i, XT])
+        ct = t + best
+    Q[i, CT] = ct
+    I[i, CP] = bp
+    I[i, CPC] = bpc
+    return min(ct, Q[i, XT])
 
 
 @njit(**JIT)
