@@ -150,12 +150,12 @@ def test_reference_3d_tc_model_makes_quick_recollisions_elastic():
 
 
 def test_reference_3d_collision_rate_is_enskog():
-    """The reference's own collision rate in an elastic gas at nu = 0.05 (100 spheres, 6 seeds, 4800
+    """The reference's own collision rate in an elastic gas at nu = 0.05 (100 spheres, 12 seeds, 9600
     collisions) against omega = 24 nu g vbar / (sqrt(pi) d) with the KLM contact value: an independent
     check of the 3D kinetics and of the rate formula used to get Z from the engine's rate."""
     n, nu = 100, 0.05
     rates, preds = [], []
-    for seed in range(6):
+    for seed in range(12):
         x, v, d, m, L = random_gas_3d(n, nu, seed=10 + seed)
         ref = BruteForceED(x, v, d, m, L)
         ref.run_collisions(200)  # relax the insertion state
@@ -167,7 +167,9 @@ def test_reference_3d_collision_rate_is_enskog():
     ratio = np.array(rates) / np.array(preds)
     se = ratio.std(ddof=1) / math.sqrt(len(ratio))
     print(f"\n[reference 3d] rate / Enskog(KLM g) = {ratio.mean():.4f} +- {se:.4f}")
-    # 4800 collisions: ~1.5 % statistical error; the test is against gross errors (factors sqrt(2), pi)
+    # 9600 collisions: ~1 % statistical error; the test is against gross errors (factors sqrt(2), pi).
+    # With 6 seeds (~1.5 %) the estimated se itself scattered past 0.02 on another host, whose
+    # trajectories differ in the last bits (docs/performance-notes.md, session 15)
     assert abs(ratio.mean() - 1) < max(4 * se, 0.03)
     assert se < 0.02
 
