@@ -29,7 +29,6 @@ after, and compare (docs/architecture.md, "Checking a change").
 from __future__ import annotations
 
 import argparse
-import sqlite3
 import sys
 from pathlib import Path
 
@@ -135,14 +134,13 @@ def compare_files(pa: Path, pb: Path, ignore: set[str], data_only: bool = False)
 
 def _files_by_label(d: Path) -> dict[str, Path]:
     """``label -> runs/<run_id>.nc`` for the run files of campaign directory *d* its catalogue names."""
-    cat = d / "catalogue.sqlite"
-    if not cat.is_file():
-        raise SystemExit(f"compare_runs: --by-label needs {cat}, which does not exist")
-    con = sqlite3.connect(f"file:{cat}?mode=ro", uri=True)
+    from study.catalogue import Catalogue, CatalogueError
+
     try:
-        rows = con.execute("SELECT label, run_id FROM runs").fetchall()
-    finally:
-        con.close()
+        with Catalogue(d / "catalogue.sqlite", readonly=True) as cat:
+            rows = [(r.label, r.run_id) for r in cat.rows()]
+    except (FileNotFoundError, CatalogueError) as exc:
+        raise SystemExit(f"compare_runs: --by-label: {exc}") from None
     return {label: d / "runs" / f"{rid}.nc" for label, rid in rows if (d / "runs" / f"{rid}.nc").is_file()}
 
 

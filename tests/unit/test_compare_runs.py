@@ -78,11 +78,11 @@ def test_data_only_leaves_out_metadata_but_not_values(tmp_path):
 
 
 def _catalogue(directory: Path, rows):
-    import sqlite3
+    from study.catalogue import Catalogue
 
-    with sqlite3.connect(directory / "catalogue.sqlite") as con:
-        con.execute("CREATE TABLE runs (run_id TEXT PRIMARY KEY, label TEXT)")
-        con.executemany("INSERT INTO runs VALUES (?, ?)", rows)
+    with Catalogue(directory / "catalogue.sqlite") as cat:
+        for run_id, label in rows:
+            cat.add(run_id, "{}", label=label)
 
 
 def test_by_label_pairs_runs_whose_ids_differ(tmp_path):
