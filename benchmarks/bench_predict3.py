@@ -9,7 +9,7 @@ collisions per sphere after set-up), one full prediction of every sphere, in row
 Morton-sorted rows: neighbours nearby in memory) and in a random order (as events come), timed in
 process CPU time per prediction, for
 
-- ``predict3``: the one-pass prediction (``FULL``: the crossing and 27 cells),
+- ``predict3``: the prediction (``FULL``: the crossing and 27 cells; two passes since session 16),
   :func:`solver.engine.predict3_scalar` (:func:`solver.engine.predict3` in trees without it);
 - ``walk``: the same 27-cell walk (cell of i, the wrapped neighbour cells and their images, head ->
   ``I[k, NXT]`` -> ...), summing the candidates' ids and images, nothing of their rows read;
@@ -49,16 +49,28 @@ CHUNK = 512
 NG = 12
 
 
-#: the one-pass prediction (predict3 itself in trees without predict3_scalar)
+#: the prediction (predict3 itself in trees without predict3_scalar)
 _SCALAR = getattr(E, "predict3_scalar", E.predict3)
 
 
-@njit(**JIT)
-def _all_predict3(P, Q, I, order, nc, w, L, head):
-    s = 0.0
-    for q in range(order.shape[0]):
-        s += _SCALAR(P, Q, I, order[q], 0.0, E.FULL, nc, w, L, head)
-    return s
+if hasattr(E, "predict3_scratch"):  # the two-pass walk (session 16): scratch arrays from the caller
+
+    @njit(**JIT)
+    def _all_predict3(P, Q, I, order, nc, w, L, head):
+        sk, ss = E.predict3_scratch()
+        s = 0.0
+        for q in range(order.shape[0]):
+            s += _SCALAR(P, Q, I, order[q], 0.0, E.FULL, nc, w, L, head, sk, ss)
+        return s
+
+else:
+
+    @njit(**JIT)
+    def _all_predict3(P, Q, I, order, nc, w, L, head):
+        s = 0.0
+        for q in range(order.shape[0]):
+            s += _SCALAR(P, Q, I, order[q], 0.0, E.FULL, nc, w, L, head)
+        return s
 
 
 @njit(**JIT)

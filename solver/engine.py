@@ -507,9 +507,10 @@ def predict_all(P, Q, I, t, nc, w, L, head, tk, ti, off, rank=None):
     """Predict every particle's event (3D rows: :func:`predict3`) and build the event tree."""
     key = np.empty(P.shape[0])
     three = P.shape[1] >= NCOL3
+    sk, ss = predict3_scratch()
     for i in range(P.shape[0]):
         if three:
-            key[i] = predict3(P, Q, I, i, t, FULL, nc, w, L, head)
+            key[i] = predict3(P, Q, I, i, t, FULL, nc, w, L, head, sk, ss)
         else:
             key[i] = predict(P, Q, I, i, t, FULL, nc, w, L, head)
     tree_build(tk, ti, off, key, rank)
@@ -623,8 +624,15 @@ def prefetch_col3(typingctx, arr, idx, col):
     return types.void(arr, idx, col), _prefetch_codegen(False)
 
 
+@njit(**JIT)
+def predict3_scratch():
+    """The scratch arrays of :func:`predict3`'s walk: the first spheres of the non-empty cells to
+    scan (27, INDEX) and their image shifts (27, 3)."""
+    return np.empty(27, dtype=INDEX), np.empty((27, 3))
+
+
 @njit(inline="always", **JIT)
-def predict3(P, Q, I, i, t, kind, nc, w, L, head):
+def predict3(P, Q, I, i, t, kind, nc, w, L, head, sk, ss):
     """:func:`predict` for spheres: the next crossing of one of the cell's six faces and the earliest
     contact with a sphere of the 27 neighbour cells (after a crossing, ``kind``, only the 9 cells of
     the newly neighbouring layer, if the stored candidate is still valid).
@@ -633,9 +641,14 @@ def predict3(P, Q, I, i, t, kind, nc, w, L, head):
     ``|dr + dv s| = sigma``: ``s = (-b - sqrt(b^2 - v^2 (dr^2 - sigma^2))) / v^2``, b = dr.dv < 0,
     written as ``(dr^2 - sigma^2) / (-b + sqrt(...))`` (no cancellation), as in 2D.
 
-    Before the walk, the rows of the first sphere of every cell to scan are prefetched
-    (:func:`prefetch_row3`): the walk's loads wait behind its branches (empty cell or not, b < 0),
-    the prefetches do not (docs/performance-notes.md, session 12). Results do not depend on it.
+    The walk has two passes. The first visits the cells to scan, prefetches the rows of each cell's
+    first sphere (:func:`prefetch_row3`: the pair loads wait behind the branches of the pair test,
+    the prefetches do not; docs/performance-notes.md, session 12) and writes the non-empty cells'
+    first spheres and image shifts into the scratch arrays ``sk`` (>= 27, INDEX) and ``ss`` (>= 27
+    by 3, float64), without a branch on whether a cell is empty (at nu = 0.25 three cells in five
+    are, at random). The second runs the pair test over those cells' lists, in the same order as a
+    one-pass walk, so results are bit for bit those of one pass; it is 1.17x faster at N = 1e4 and
+    1.08x at 1e5 (docs/performance-notes.md, session 16). The callers allocate the scratch once.
 
     Inlined by numba into its callers, like :func:`predict`: the loop's two copies (its tail's and
     the crossing's) made it 1.06x faster at N = 1e5 for about 1.5x its compile time (session 13).
@@ -713,32 +726,10 @@ def predict3(P, Q, I, i, t, kind, nc, w, L, head):
         I[i, CP] = -1
         I[i, CPC] = 0
     ri = P[i, RAD]
-    # the first sphere of every cell to scan: its rows on their way before the walk needs them (the
-    # walk's loads wait behind its branches; an empty cell prefetches row 0)
-    for nz in range(z0, z1 + 1):
-        mz = nz
-        if mz < 0:
-            mz += nc
-        elif mz >= nc:
-            mz -= nc
-        for ny in range(y0, y1 + 1):
-            my = ny
-            if my < 0:
-                my += nc
-            elif my >= nc:
-                my -= nc
-            row = (mz * nc + my) * nc
-            for nx in range(x0, x1 + 1):
-                mx = nx
-                if mx < 0:
-                    mx += nc
-                elif mx >= nc:
-                    mx -= nc
-                k = max(head[row + mx], 0)
-                prefetch_row3(P, k)
-                prefetch_col3(I, k, NXT)
-    bp = -1
-    bpc = 0
+    # pass 1: the first sphere of every non-empty cell to scan and its image shift, compacted into
+    # ``sk``/``ss`` in scan order (no branch on emptiness: the slot advances by k >= 0), its rows
+    # prefetched on the way
+    m = 0
     for nz in range(z0, z1 + 1):
         sz = 0.0
         mz = nz
@@ -768,33 +759,48 @@ def predict3(P, Q, I, i, t, kind, nc, w, L, head):
                     mx -= nc
                     sx = L
                 k = head[row + mx]
-                while k >= 0:
-                    if k != i:
-                        dtk = t - P[k, TL]
-                        dx = P[k, X] + P[k, VX] * dtk + sx - xi
-                        dy = P[k, Y] + P[k, VY] * dtk + sy - yi
-                        dz = P[k, Z] + P[k, VZ] * dtk + sz - zi
-                        dvx = P[k, VX] - vxi
-                        dvy = P[k, VY] - vyi
-                        dvz = P[k, VZ] - vzi
-                        b = dx * dvx + dy * dvy + dz * dvz
-                        if b < 0.0:
-                            sig = ri + P[k, RAD]
-                            dist = dx * dx + dy * dy + dz * dz - sig * sig
-                            # contact time >= dist / (-2 b): reject far-future pairs before the sqrt
-                            if dist < -2.0 * b * best:
-                                v2 = dvx * dvx + dvy * dvy + dvz * dvz
-                                disc = b * b - v2 * dist
-                                if disc > 0.0:
-                                    if dist <= 0.0:
-                                        s = 0.0  # overlapping by rounding and approaching: collide now
-                                    else:
-                                        s = dist / (-b + math.sqrt(disc))
-                                    if s < best:
-                                        best = s
-                                        bp = k
-                                        bpc = I[k, CC]
-                    k = I[k, NXT]
+                kk = max(k, 0)
+                prefetch_row3(P, kk)
+                prefetch_col3(I, kk, NXT)
+                sk[m] = k
+                ss[m, 0] = sx
+                ss[m, 1] = sy
+                ss[m, 2] = sz
+                m += 1 if k >= 0 else 0
+    bp = -1
+    bpc = 0
+    for q in range(m):
+        k = sk[q]
+        sx = ss[q, 0]
+        sy = ss[q, 1]
+        sz = ss[q, 2]
+        while k >= 0:
+            if k != i:
+                dtk = t - P[k, TL]
+                dx = P[k, X] + P[k, VX] * dtk + sx - xi
+                dy = P[k, Y] + P[k, VY] * dtk + sy - yi
+                dz = P[k, Z] + P[k, VZ] * dtk + sz - zi
+                dvx = P[k, VX] - vxi
+                dvy = P[k, VY] - vyi
+                dvz = P[k, VZ] - vzi
+                b = dx * dvx + dy * dvy + dz * dvz
+                if b < 0.0:
+                    sig = ri + P[k, RAD]
+                    dist = dx * dx + dy * dy + dz * dz - sig * sig
+                    # contact time >= dist / (-2 b): reject far-future pairs before the sqrt
+                    if dist < -2.0 * b * best:
+                        v2 = dvx * dvx + dvy * dvy + dvz * dvz
+                        disc = b * b - v2 * dist
+                        if disc > 0.0:
+                            if dist <= 0.0:
+                                s = 0.0  # overlapping by rounding and approaching: collide now
+                            else:
+                                s = dist / (-b + math.sqrt(disc))
+                            if s < best:
+                                best = s
+                                bp = k
+                                bpc = I[k, CC]
+            k = I[k, NXT]
     # the candidate stored unconditionally (unchanged when none was found), as in predict: with the
     # stores in a branch numba's reference-count pruning kept increfs and decrefs of the arrays per
     # call (docs/performance-notes.md, session 13)
@@ -1458,6 +1464,8 @@ def make_advance(
         iroot = root - off[1]
         la_up = la if lookahead else 0  # a compile-time 0 without the lookahead
         c0 = c1 = c2 = c3 = 0  # profile ticks (constant zeros without the profile)
+        if dim3:  # the 3D walk's scratch (a compile-time branch: not in the 2D loop)
+            sk, ss = predict3_scratch()
         while True:
             i = ti[iroot]
             t = tk[root]
@@ -1578,7 +1586,7 @@ def make_advance(
                 if profile:
                     c1 = cycles()
                 if dim3:
-                    ev = predict3(P, Q, I, i, t, kind, nc, w, L, head)
+                    ev = predict3(P, Q, I, i, t, kind, nc, w, L, head, sk, ss)
                 else:
                     ev = predict(P, Q, I, i, t, kind, nc, w, L, head)
                 if profile:
@@ -1603,7 +1611,7 @@ def make_advance(
                 if nlist:
                     ev = predict_nl(P, Q, I, p, t, nbr, cf, L, rs)
                 elif dim3:
-                    ev = predict3(P, Q, I, p, t, FULL, nc, w, L, head)
+                    ev = predict3(P, Q, I, p, t, FULL, nc, w, L, head, sk, ss)
                 else:
                     ev = predict(P, Q, I, p, t, FULL, nc, w, L, head)
                 if profile:

@@ -112,10 +112,13 @@ def _reference(P, Q, I, i, t, kind, nc, w, L, head):
 def _check_all(sim, t, kinds=(E.FULL,)):
     """Every sphere, every kind: predict3 on copies against the reference; returns the pairs seen."""
     found = 0
+    sk, ss = E.predict3_scratch()
     for kind in kinds:
         for i in range(sim.P.shape[0]):
             Q, I = sim.Q.copy(), sim.I.copy()
-            E.predict3(sim.P, Q, I, i, t, kind, sim.nc, sim.w, sim.L, sim.head)
+            sk[:] = -9  # scratch left by another sphere's walk must not matter
+            ss[:] = np.nan
+            E.predict3(sim.P, Q, I, i, t, kind, sim.nc, sim.w, sim.L, sim.head, sk, ss)
             q_ref, i_ref = _reference(sim.P, sim.Q, sim.I, i, t, kind, sim.nc, sim.w, sim.L, sim.head)
             assert np.array_equal(Q[i], q_ref), (kind, i, Q[i], q_ref)
             assert np.array_equal(I[i], i_ref), (kind, i, I[i], i_ref)
