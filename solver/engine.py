@@ -647,8 +647,13 @@ def predict3(P, Q, I, i, t, kind, nc, w, L, head, sk, ss):
     first spheres and image shifts into the scratch arrays ``sk`` (>= 27, INDEX) and ``ss`` (>= 27
     by 3, float64), without a branch on whether a cell is empty (at nu = 0.25 three cells in five
     are, at random). The second runs the pair test over those cells' lists, in the same order as a
-    one-pass walk, so results are bit for bit those of one pass; it is 1.17x faster at N = 1e4 and
-    1.08x at 1e5 (docs/performance-notes.md, session 16). The callers allocate the scratch once.
+    one-pass walk. The pair test has no branch: the contact time is computed for every pair (``s``
+    of ``max(disc, 0)``; 0 when overlapping) and taken by one condition, the conjunction of the
+    tests a branching scan makes in turn (not i, b < 0, the ``dist < -2 b best`` cut against the
+    running best, disc > 0, s < best), which takes the same pairs: results are bit for bit those of
+    a one-pass branching scan (tests/unit/test_predict3_exact.py). Two passes: 1.12-1.17x at N = 1e4
+    and 1.08-1.15x at 1e5; the branch-free pair test then 1.08x at both (docs/performance-notes.md,
+    session 16). The callers allocate the scratch once.
 
     Inlined by numba into its callers, like :func:`predict`: the loop's two copies (its tail's and
     the crossing's) made it 1.06x faster at N = 1e5 for about 1.5x its compile time (session 13).
@@ -775,31 +780,30 @@ def predict3(P, Q, I, i, t, kind, nc, w, L, head, sk, ss):
         sy = ss[q, 1]
         sz = ss[q, 2]
         while k >= 0:
-            if k != i:
-                dtk = t - P[k, TL]
-                dx = P[k, X] + P[k, VX] * dtk + sx - xi
-                dy = P[k, Y] + P[k, VY] * dtk + sy - yi
-                dz = P[k, Z] + P[k, VZ] * dtk + sz - zi
-                dvx = P[k, VX] - vxi
-                dvy = P[k, VY] - vyi
-                dvz = P[k, VZ] - vzi
-                b = dx * dvx + dy * dvy + dz * dvz
-                if b < 0.0:
-                    sig = ri + P[k, RAD]
-                    dist = dx * dx + dy * dy + dz * dz - sig * sig
-                    # contact time >= dist / (-2 b): reject far-future pairs before the sqrt
-                    if dist < -2.0 * b * best:
-                        v2 = dvx * dvx + dvy * dvy + dvz * dvz
-                        disc = b * b - v2 * dist
-                        if disc > 0.0:
-                            if dist <= 0.0:
-                                s = 0.0  # overlapping by rounding and approaching: collide now
-                            else:
-                                s = dist / (-b + math.sqrt(disc))
-                            if s < best:
-                                best = s
-                                bp = k
-                                bpc = I[k, CC]
+            dtk = t - P[k, TL]
+            dx = P[k, X] + P[k, VX] * dtk + sx - xi
+            dy = P[k, Y] + P[k, VY] * dtk + sy - yi
+            dz = P[k, Z] + P[k, VZ] * dtk + sz - zi
+            dvx = P[k, VX] - vxi
+            dvy = P[k, VY] - vyi
+            dvz = P[k, VZ] - vzi
+            b = dx * dvx + dy * dvy + dz * dvz
+            sig = ri + P[k, RAD]
+            dist = dx * dx + dy * dy + dz * dz - sig * sig
+            v2 = dvx * dvx + dvy * dvy + dvz * dvz
+            disc = b * b - v2 * dist
+            # the contact time of every pair (meaningful where disc > 0; no branch on b or disc)
+            s = dist / (-b + math.sqrt(max(disc, 0.0)))
+            if dist <= 0.0:
+                s = 0.0  # overlapping by rounding and approaching: collide now
+            kc = I[k, CC]
+            # taken where a branching scan takes it: not i, approaching, not past the cut (contact
+            # time >= dist / (-2 b) >= best), touching at all, and earlier than the best so far
+            take = (k != i) & (b < 0.0) & (dist < -2.0 * b * best) & (disc > 0.0) & (s < best)
+            if take:
+                best = s
+                bp = k
+                bpc = kc
             k = I[k, NXT]
     # the candidate stored unconditionally (unchanged when none was found), as in predict: with the
     # stores in a branch numba's reference-count pruning kept increfs and decrefs of the arrays per
