@@ -1042,21 +1042,21 @@ def predict_nl(P, Q, I, i, t, nbr, cf, L, rs):
         dvy = P[k, VY] - vyi
         dvz = P[k, VZ] - vzi
         b = dx * dvx + dy * dvy + dz * dvz
-        if b < 0.0:
-            sig = ri + P[k, RAD]
-            dist = dx * dx + dy * dy + dz * dz - sig * sig
-            if dist < -2.0 * b * best:
-                w2 = dvx * dvx + dvy * dvy + dvz * dvz
-                disc = b * b - w2 * dist
-                if disc > 0.0:
-                    if dist <= 0.0:
-                        s = 0.0  # overlapping by rounding and approaching: collide now
-                    else:
-                        s = dist / (-b + math.sqrt(disc))
-                    if s < best:
-                        best = s
-                        bp = k
-                        bpc = I[k, CC]
+        sig = ri + P[k, RAD]
+        dist = dx * dx + dy * dy + dz * dz - sig * sig
+        w2 = dvx * dvx + dvy * dvy + dvz * dvz
+        disc = b * b - w2 * dist
+        # the pair test without branches, as in predict3 (the same pairs taken: exact; 1.07x at
+        # N = 1e4 and 1.1x at 1e5, nu = 0.45; docs/performance-notes.md, session 16)
+        s = dist / (-b + math.sqrt(max(disc, 0.0)))
+        if dist <= 0.0:
+            s = 0.0  # overlapping by rounding and approaching: collide now
+        kc = I[k, CC]
+        take = (b < 0.0) & (dist < -2.0 * b * best) & (disc > 0.0) & (s < best)
+        if take:
+            best = s
+            bp = k
+            bpc = kc
     # stored unconditionally (none found: CT = inf, CP = -1, CPC = 0), as in predict3: stores in a
     # branch kept numba's increfs and decrefs of the arrays per call (docs/performance-notes.md)
     ct = math.inf
