@@ -1381,6 +1381,19 @@ def prefetch_event(P, Q, I, tk, off, w):
         prefetch(tk, off[1] + (w >> TREE_SHIFT))
 
 
+@njit(**JIT)
+def prefetch_event3(P, Q, I, tk, off, w):
+    """:func:`prefetch_event` for spheres: both cache lines of w's 80-byte row (:func:`prefetch_row3`;
+    the row always spans two, and :func:`prefetch` fetches the first only). 1.06x and 1.09x at N = 1e5
+    in two interleaved A/Bs on a noisy host (docs/performance-notes.md, session 16)."""
+    if w >= 0:
+        prefetch_row3(P, w)
+        prefetch(Q, w)
+        prefetch(I, w)
+        prefetch(tk, w)
+        prefetch(tk, off[1] + (w >> TREE_SHIFT))
+
+
 @functools.cache
 def make_advance(
     use_tc: bool,
@@ -1401,7 +1414,8 @@ def make_advance(
     track_virial : accumulate the collisional virial sum(sigma |dP|) for the pressure.
     detect_collapse : stop with status COLLAPSE when a particle makes COLLAPSE_STREAK consecutive
         rapid inelastic collisions (inelastic collapse, paper Sec. 2.3).
-    lookahead : prefetch upcoming events, the winners of tree level ``la`` (:func:`prefetch_event`);
+    lookahead : prefetch upcoming events, the winners of tree level ``la`` (:func:`prefetch_event`,
+        in 3D :func:`prefetch_event3`);
         timing only. Compiled out below LOOKAHEAD_MIN_N, where it cost 7 % at N = 1e4 even unused.
     profile : time every event with the CPU's time-stamp counter (:func:`cycles`) and add the ticks
         and counts per event type, tree update and prediction into ``prof`` (PR_* entries;
@@ -1597,7 +1611,10 @@ def make_advance(
                     c2 = cycles()
                 w_up = tree_update(tk, ti, off, i, ev, la_up, rank)
                 if lookahead:
-                    prefetch_event(P, Q, I, tk, off, w_up)
+                    if dim3:
+                        prefetch_event3(P, Q, I, tk, off, w_up)
+                    else:
+                        prefetch_event(P, Q, I, tk, off, w_up)
                 if profile:
                     c3 = cycles()
                     prof[PR_T_CROSS] += c3 - c0
@@ -1622,7 +1639,10 @@ def make_advance(
                     c2 = cycles()
                 w_up = tree_update(tk, ti, off, p, ev, la_up, rank)
                 if lookahead:
-                    prefetch_event(P, Q, I, tk, off, w_up)
+                    if dim3:
+                        prefetch_event3(P, Q, I, tk, off, w_up)
+                    else:
+                        prefetch_event(P, Q, I, tk, off, w_up)
                 if profile:
                     c3 = cycles()
                     prof[PR_T_PRED] += c2 - c1
