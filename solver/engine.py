@@ -642,8 +642,8 @@ def predict3(P, Q, I, i, t, kind, nc, w, L, head, sk, ss):
     written as ``(dr^2 - sigma^2) / (-b + sqrt(...))`` (no cancellation), as in 2D.
 
     The walk has two passes. The first visits the cells to scan, prefetches the rows of each cell's
-    first sphere (:func:`prefetch_row3`: the pair loads wait behind the branches of the pair test,
-    the prefetches do not; docs/performance-notes.md, session 12) and writes the non-empty cells'
+    first sphere (:func:`prefetch_row3`, an empty cell row 0: all of them on their way before the
+    second pass needs the first; docs/performance-notes.md, session 12) and writes the non-empty cells'
     first spheres and image shifts into the scratch arrays ``sk`` (>= 27, INDEX) and ``ss`` (>= 27
     by 3, float64), without a branch on whether a cell is empty (at nu = 0.25 three cells in five
     are, at random). The second runs the pair test over those cells' lists, in the same order as a
