@@ -64,13 +64,7 @@ if hasattr(E, "predict3_scratch"):  # the two-pass walk (session 16): scratch ar
         return s
 
 else:
-
-    @njit(**JIT)
-    def _all_predict3(P, Q, I, order, nc, w, L, head):
-        s = 0.0
-        for q in range(order.shape[0]):
-            s += _SCALAR(P, Q, I, order[q], 0.0, E.FULL, nc, w, L, head)
-        return s
+    _all_predict3 = None  # set below, once _all_of is defined
 
 
 @njit(**JIT)
@@ -305,19 +299,27 @@ def _count(own, G, start, nq, t, counts):
                             best = s
 
 
-def _lanes_kernel():
-    fn = getattr(E, "predict3_lanes", None)
-    if fn is None:
-        return None
+def _all_of(fn):
+    """A kernel that sums ``fn``'s predictions (the signature of predict3 before session 16) over
+    ``order``."""
 
     @njit(**JIT)
-    def _all_lanes(P, Q, I, order, nc, w, L, head):
+    def _all(P, Q, I, order, nc, w, L, head):
         s = 0.0
         for q in range(order.shape[0]):
             s += fn(P, Q, I, order[q], 0.0, E.FULL, nc, w, L, head)
         return s
 
-    return _all_lanes
+    return _all
+
+
+if _all_predict3 is None:
+    _all_predict3 = _all_of(_SCALAR)
+
+
+def _lanes_kernel():
+    fn = getattr(E, "predict3_lanes", None)
+    return None if fn is None else _all_of(fn)
 
 
 def _state(n, nu, equilibrate, seed):

@@ -632,6 +632,31 @@ def predict3_scratch():
 
 
 @njit(inline="always", **JIT)
+def contact3(dx, dy, dz, dvx, dvy, dvz, sig, best):
+    """The 3D pair test of :func:`predict3` and :func:`predict_nl`, without branches: ``(take, s)``.
+
+    ``(dx, dy, dz)`` is the partner's position minus the sphere's (the partner's image), ``(dvx,
+    dvy, dvz)`` its velocity minus the sphere's, ``sig`` the contact distance and ``best`` the
+    earliest contact found so far. ``s`` is the contact time ``dist / (-b + sqrt(disc))`` (Eq. in
+    :func:`predict3`'s docstring), computed for every pair (meaningful where disc > 0; 0 when
+    overlapping by rounding and approaching: collide now). ``take`` is the conjunction of the tests
+    a branching scan makes in turn: approaching (b < 0), not past the cut (the contact time is >=
+    dist / (-2 b), so a pair with ``dist >= -2 b best`` cannot beat ``best``), touching at all
+    (disc > 0) and earlier than ``best``; it takes the same pairs, so the same bits
+    (tests/unit/test_predict3_exact.py). Without branches the walks run 1.08x faster at N = 1e4
+    (docs/performance-notes.md, session 16).
+    """
+    b = dx * dvx + dy * dvy + dz * dvz
+    dist = dx * dx + dy * dy + dz * dz - sig * sig
+    v2 = dvx * dvx + dvy * dvy + dvz * dvz
+    disc = b * b - v2 * dist
+    s = dist / (-b + math.sqrt(max(disc, 0.0)))
+    if dist <= 0.0:
+        s = 0.0
+    return (b < 0.0) & (dist < -2.0 * b * best) & (disc > 0.0) & (s < best), s
+
+
+@njit(inline="always", **JIT)
 def predict3(P, Q, I, i, t, kind, nc, w, L, head, sk, ss):
     """:func:`predict` for spheres: the next crossing of one of the cell's six faces and the earliest
     contact with a sphere of the 27 neighbour cells (after a crossing, ``kind``, only the 9 cells of
@@ -784,23 +809,11 @@ def predict3(P, Q, I, i, t, kind, nc, w, L, head, sk, ss):
             dx = P[k, X] + P[k, VX] * dtk + sx - xi
             dy = P[k, Y] + P[k, VY] * dtk + sy - yi
             dz = P[k, Z] + P[k, VZ] * dtk + sz - zi
-            dvx = P[k, VX] - vxi
-            dvy = P[k, VY] - vyi
-            dvz = P[k, VZ] - vzi
-            b = dx * dvx + dy * dvy + dz * dvz
-            sig = ri + P[k, RAD]
-            dist = dx * dx + dy * dy + dz * dz - sig * sig
-            v2 = dvx * dvx + dvy * dvy + dvz * dvz
-            disc = b * b - v2 * dist
-            # the contact time of every pair (meaningful where disc > 0; no branch on b or disc)
-            s = dist / (-b + math.sqrt(max(disc, 0.0)))
-            if dist <= 0.0:
-                s = 0.0  # overlapping by rounding and approaching: collide now
+            take, s = contact3(
+                dx, dy, dz, P[k, VX] - vxi, P[k, VY] - vyi, P[k, VZ] - vzi, ri + P[k, RAD], best
+            )
             kc = I[k, CC]
-            # taken where a branching scan takes it: not i, approaching, not past the cut (contact
-            # time >= dist / (-2 b) >= best), touching at all, and earlier than the best so far
-            take = (k != i) & (b < 0.0) & (dist < -2.0 * b * best) & (disc > 0.0) & (s < best)
-            if take:
+            if take & (k != i):
                 best = s
                 bp = k
                 bpc = kc
@@ -1038,21 +1051,10 @@ def predict_nl(P, Q, I, i, t, nbr, cf, L, rs):
             dz -= L
         elif dz < -hl:
             dz += L
-        dvx = P[k, VX] - vxi
-        dvy = P[k, VY] - vyi
-        dvz = P[k, VZ] - vzi
-        b = dx * dvx + dy * dvy + dz * dvz
-        sig = ri + P[k, RAD]
-        dist = dx * dx + dy * dy + dz * dz - sig * sig
-        w2 = dvx * dvx + dvy * dvy + dvz * dvz
-        disc = b * b - w2 * dist
         # the pair test without branches, as in predict3 (the same pairs taken: exact; 1.07x at
         # N = 1e4 and 1.1x at 1e5, nu = 0.45; docs/performance-notes.md, session 16)
-        s = dist / (-b + math.sqrt(max(disc, 0.0)))
-        if dist <= 0.0:
-            s = 0.0  # overlapping by rounding and approaching: collide now
+        take, s = contact3(dx, dy, dz, P[k, VX] - vxi, P[k, VY] - vyi, P[k, VZ] - vzi, ri + P[k, RAD], best)
         kc = I[k, CC]
-        take = (b < 0.0) & (dist < -2.0 * b * best) & (disc > 0.0) & (s < best)
         if take:
             best = s
             bp = k
@@ -1383,15 +1385,12 @@ def prefetch_event(P, Q, I, tk, off, w):
 
 @njit(**JIT)
 def prefetch_event3(P, Q, I, tk, off, w):
-    """:func:`prefetch_event` for spheres: both cache lines of w's 80-byte row (:func:`prefetch_row3`;
-    the row always spans two, and :func:`prefetch` fetches the first only). 1.06x and 1.09x at N = 1e5
+    """:func:`prefetch_event` for spheres, and the second cache line of w's 80-byte row (the row
+    always spans two, and :func:`prefetch_event` fetches the first only). 1.06x and 1.09x at N = 1e5
     in two interleaved A/Bs on a noisy host (docs/performance-notes.md, session 16)."""
+    prefetch_event(P, Q, I, tk, off, w)
     if w >= 0:
-        prefetch_row3(P, w)
-        prefetch(Q, w)
-        prefetch(I, w)
-        prefetch(tk, w)
-        prefetch(tk, off[1] + (w >> TREE_SHIFT))
+        prefetch_col3(P, w, VZ)  # the line of the row's last column: its second line
 
 
 @functools.cache

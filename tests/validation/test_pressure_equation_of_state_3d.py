@@ -13,9 +13,13 @@ so ``k T = 2 K / (3 (N - 1))`` by equipartition over 3N - 3 degrees of freedom):
   Mol. Phys. 104 (2006) 3435, Eq. (Zvir)). The remaining O(1/N) ensemble difference (NVE against
   the N -> infinity reference) is ~1e-4 / N relative and not corrected.
 
-Error bars: the run is cut into 10 consecutive time blocks (each several collisions per particle,
-much longer than the correlation time of the pressure); the standard error of the mean is the
-block-to-block scatter (validation_support.block_mean_se). Each test asserts
+Error bars: the run is cut into 10 consecutive time blocks (40 in the long version; each several
+collisions per particle, much longer than the correlation time of the pressure); the standard error
+of the mean is the block-to-block scatter (validation_support.block_mean_se). With 10 blocks that
+estimate has 9 degrees of freedom, so "3 se" is a t test whose false alarms run at 1.5 % per check,
+and the long runs' se estimates scattered by 3x between runs of the same length (0.00086-0.0024 at
+nu = 0.4; docs/validation.md, session 16); the long version's 40 blocks (125-175 collisions per
+particle each) give it 39. Each test asserts
 ``|Z - Z_KLM| < 3 se`` and that ``3 se`` is below a stated precision (else the statistics are too poor
 for the test to mean anything); nothing else is tolerated. KLM's own error (< 4e-5 relative) is
 negligible against se.
@@ -43,14 +47,16 @@ from validation_support import block_mean_se
 from solver import Scene, Simulation, enskog_rate
 
 BLOCKS = 10
+#: blocks of the long version (5000-7000 measured collisions per particle)
+BLOCKS_LONG = 40
 #: nu -> (equilibration collisions per particle, measured collisions per particle)
 PLAN_QUICK = {0.1: (100, 600), 0.2: (100, 600), 0.3: (100, 600), 0.4: (200, 800), 0.5: (2000, 800)}
 PLAN_LONG = {0.1: (400, 5000), 0.2: (400, 5000), 0.3: (400, 5000), 0.4: (800, 6000), 0.5: (3000, 7000)}
 
 
-def measure_z(n, nu, n_eq, n_meas, seed):
-    """Run one elastic equilibrium simulation; returns a dict of Z estimates, their block errors and
-    the collision count."""
+def measure_z(n, nu, n_eq, n_meas, seed, blocks=BLOCKS):
+    """Run one elastic equilibrium simulation; returns a dict of Z estimates, their errors from
+    ``blocks`` time blocks and the collision count."""
     scene = Scene(n, packing_fraction=nu, restitution=1.0, tc=0.0, seed=seed, dimension=3)
     sim = Simulation(scene, bookkeeping={"virial"})
     sim.equilibrate(n_eq)
@@ -61,9 +67,9 @@ def measure_z(n, nu, n_eq, n_meas, seed):
     vbar = math.sqrt(kT / m)
     t_total = n_meas / enskog_rate(nu, sim.vbar, d, 3)  # about n_meas collisions per particle
     z_vir, z_rate, durations = [], [], []
-    for b in range(BLOCKS):
+    for b in range(blocks):
         t_a, w_a, c_a = sim.t, sim.virial_sum, sim.collisions
-        sim.advance_to(t_total * (b + 1) / BLOCKS)
+        sim.advance_to(t_total * (b + 1) / blocks)
         dt = sim.t - t_a
         z_vir.append(1 + (n - 1) / n * (sim.virial_sum - w_a) / (2 * K * dt))
         rate = 2 * (sim.collisions - c_a) / (n * dt)
@@ -103,4 +109,4 @@ def test_z_3d_against_kolafa_labik_malijevsky(nu):
 @pytest.mark.parametrize("nu", sorted(PLAN_LONG))
 def test_z_3d_against_kolafa_labik_malijevsky_precise(nu):
     n_eq, n_meas = PLAN_LONG[nu]
-    _check(nu, measure_z(4000, nu, n_eq, n_meas, seed=43), 0.0015, "long")
+    _check(nu, measure_z(4000, nu, n_eq, n_meas, seed=43, blocks=BLOCKS_LONG), 0.0015, "long")
