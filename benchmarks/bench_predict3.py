@@ -53,6 +53,20 @@ NG = 12
 _SCALAR = getattr(E, "predict3_scalar", E.predict3)
 
 
+def _all_of(fn):
+    """A kernel that sums ``fn``'s predictions (the signature of predict3 before session 16) over
+    ``order``."""
+
+    @njit(**JIT)
+    def _all(P, Q, I, order, nc, w, L, head):
+        s = 0.0
+        for q in range(order.shape[0]):
+            s += fn(P, Q, I, order[q], 0.0, E.FULL, nc, w, L, head)
+        return s
+
+    return _all
+
+
 if hasattr(E, "predict3_scratch"):  # the two-pass walk (session 16): scratch arrays from the caller
 
     @njit(**JIT)
@@ -64,7 +78,7 @@ if hasattr(E, "predict3_scratch"):  # the two-pass walk (session 16): scratch ar
         return s
 
 else:
-    _all_predict3 = None  # set below, once _all_of is defined
+    _all_predict3 = _all_of(_SCALAR)
 
 
 @njit(**JIT)
@@ -297,24 +311,6 @@ def _count(own, G, start, nq, t, counts):
                         s = 0.0 if dist <= 0.0 else dist / (-b + np.sqrt(disc))
                         if s < best:
                             best = s
-
-
-def _all_of(fn):
-    """A kernel that sums ``fn``'s predictions (the signature of predict3 before session 16) over
-    ``order``."""
-
-    @njit(**JIT)
-    def _all(P, Q, I, order, nc, w, L, head):
-        s = 0.0
-        for q in range(order.shape[0]):
-            s += fn(P, Q, I, order[q], 0.0, E.FULL, nc, w, L, head)
-        return s
-
-    return _all
-
-
-if _all_predict3 is None:
-    _all_predict3 = _all_of(_SCALAR)
 
 
 def _lanes_kernel():

@@ -671,14 +671,11 @@ def predict3(P, Q, I, i, t, kind, nc, w, L, head, sk, ss):
     second pass needs the first; docs/performance-notes.md, session 12) and writes the non-empty cells'
     first spheres and image shifts into the scratch arrays ``sk`` (>= 27, INDEX) and ``ss`` (>= 27
     by 3, float64), without a branch on whether a cell is empty (at nu = 0.25 three cells in five
-    are, at random). The second runs the pair test over those cells' lists, in the same order as a
-    one-pass walk. The pair test has no branch: the contact time is computed for every pair (``s``
-    of ``max(disc, 0)``; 0 when overlapping) and taken by one condition, the conjunction of the
-    tests a branching scan makes in turn (not i, b < 0, the ``dist < -2 b best`` cut against the
-    running best, disc > 0, s < best), which takes the same pairs: results are bit for bit those of
-    a one-pass branching scan (tests/unit/test_predict3_exact.py). Two passes: 1.12-1.17x at N = 1e4
+    are, at random). The second runs the branch-free pair test :func:`contact3` (and not i) over
+    those cells' lists, in the same order as a one-pass walk: results are bit for bit those of a
+    one-pass branching scan (tests/unit/test_predict3_exact.py). Two passes: 1.12-1.17x at N = 1e4
     and 1.08-1.15x at 1e5; the branch-free pair test then 1.08x at both (docs/performance-notes.md,
-    session 16). The callers allocate the scratch once.
+    session 16). The callers allocate the scratch once (:func:`predict3_scratch`).
 
     Inlined by numba into its callers, like :func:`predict`: the loop's two copies (its tail's and
     the crossing's) made it 1.06x faster at N = 1e5 for about 1.5x its compile time (session 13).
