@@ -229,6 +229,49 @@ def tree_alloc(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return off, np.empty(int(off[-1])), np.empty(int(off[-1] - off[1]), dtype=INDEX)
 
 
+@njit(inline="always", **JIT)
+def _min8(tk, b):
+    """The smallest of the 8 keys ``tk[b:b + 8]`` and its position in the block, the first one on ties,
+    without branches: a knock-out in three rounds where the right key of a pair wins only if it is
+    smaller (``<``), so equal keys go to the left, lower position, as in the scan ``if v < km`` it
+    replaces (also with inf and NaN keys: the key returned is the scan's, bit for bit).
+
+    The scan's branch was taken at random positions (the winner of a block is anywhere in it): with
+    selects the tree update is 1.75x faster and the event loop 1.10x (3D) and 1.18x (2D) at N = 1e4
+    (docs/performance-notes.md, session 17). Used by :func:`tree_update` and :func:`tree_rebuild`
+    where no ranks break ties."""
+    v0 = tk[b]
+    v1 = tk[b + 1]
+    v2 = tk[b + 2]
+    v3 = tk[b + 3]
+    v4 = tk[b + 4]
+    v5 = tk[b + 5]
+    v6 = tk[b + 6]
+    v7 = tk[b + 7]
+    t = v1 < v0
+    a = v1 if t else v0
+    ia = 1 if t else 0
+    t = v3 < v2
+    bb = v3 if t else v2
+    ib = 3 if t else 2
+    t = v5 < v4
+    cc = v5 if t else v4
+    ic = 5 if t else 4
+    t = v7 < v6
+    dd = v7 if t else v6
+    id_ = 7 if t else 6
+    t = bb < a
+    a = bb if t else a
+    ia = ib if t else ia
+    t = dd < cc
+    cc = dd if t else cc
+    ic = id_ if t else ic
+    t = cc < a
+    a = cc if t else a
+    ia = ic if t else ia
+    return a, ia
+
+
 @njit(**JIT)
 def tree_build(tk, ti, off, key, rank=None):
     """Fill the tree from the particles' event times ``key`` (every node the minimum of its block)."""
@@ -253,18 +296,21 @@ def tree_rebuild(tk, ti, off, rank=None):
             b = off[lev - 1] + ((k - off[lev]) << TREE_SHIFT)
             if b >= off[lev]:
                 break  # padding of this level
-            km = tk[b]
-            c = 0
-            for q in range(1, TREE_D):
-                v = tk[b + q]
-                if v < km:
-                    km = v
-                    c = q
-                elif rank is not None and v == km and v < math.inf:
-                    wq = b + q if lev == 1 else ti[b + q - o1]
-                    wc = b + c if lev == 1 else ti[b + c - o1]
-                    if rank[wq] < rank[wc]:
+            if rank is None:
+                km, c = _min8(tk, b)
+            else:
+                km = tk[b]
+                c = 0
+                for q in range(1, TREE_D):
+                    v = tk[b + q]
+                    if v < km:
+                        km = v
                         c = q
+                    elif v == km and v < math.inf:
+                        wq = b + q if lev == 1 else ti[b + q - o1]
+                        wc = b + c if lev == 1 else ti[b + c - o1]
+                        if rank[wq] < rank[wc]:
+                            c = q
             tk[k] = km
             ti[k - o1] = b + c if lev == 1 else ti[b + c - o1]
 
@@ -280,7 +326,8 @@ def tree_update(tk, ti, off, i, key, la, rank=None):
     ``rank``: the leaf of lowest rank, :func:`tree_rebuild`), so the tree is a function of the leaves
     (and ranks) alone (a restored checkpoint rebuilds it exactly). The replay
     stops at the first node whose winner does not change: an update of a particle that neither was
-    nor becomes a block's winner touches one block. No writes outside the path, unlike an indexed
+    nor becomes a block's winner touches one block. Each block's minimum is found without branches
+    (:func:`_min8`) unless ranks break ties. No writes outside the path, unlike an indexed
     heap, whose sift moves other particles and writes their heap positions into their rows (random
     memory: a root update at N = 1e6 costs 175 ns here and took 293 ns in the 8-ary heap;
     ``python benchmarks/bench_event_tree.py --heap-from b0d869f``, 2026-12-13).
@@ -292,18 +339,21 @@ def tree_update(tk, ti, off, i, key, la, rank=None):
     for lev in range(1, off.shape[0] - 1):
         p >>= TREE_SHIFT
         b = off[lev - 1] + (p << TREE_SHIFT)
-        km = tk[b]
-        c = 0
-        for q in range(1, TREE_D):
-            v = tk[b + q]
-            if v < km:
-                km = v
-                c = q
-            elif rank is not None and v == km and v < math.inf:  # a tie: the lower rank wins
-                wq = b + q if lev == 1 else ti[b + q - o1]
-                wc = b + c if lev == 1 else ti[b + c - o1]
-                if rank[wq] < rank[wc]:
+        if rank is None:
+            km, c = _min8(tk, b)
+        else:
+            km = tk[b]
+            c = 0
+            for q in range(1, TREE_D):
+                v = tk[b + q]
+                if v < km:
+                    km = v
                     c = q
+                elif v == km and v < math.inf:  # a tie: the lower rank wins
+                    wq = b + q if lev == 1 else ti[b + q - o1]
+                    wc = b + c if lev == 1 else ti[b + c - o1]
+                    if rank[wq] < rank[wc]:
+                        c = q
         wi = b + c if lev == 1 else ti[b + c - o1]  # a leaf's id is its index
         node = off[lev] + p
         if tk[node] == km and ti[node - o1] == wi:
@@ -374,6 +424,19 @@ FULL = 0  # 'kind' argument of predict: scan all 9 neighbour cells
 
 
 @njit(inline="always", **JIT)
+def _face_time(c, w, x, v):
+    """Time for coordinate ``x`` moving at ``v`` to reach the face of its cell (index ``c``, side
+    ``w``) ahead of it: ``((c + 1) w - x) / v`` for v > 0, ``(c w - x) / v`` for v < 0, inf for
+    v = 0 (also -0.0), the expressions of the branches this replaces (so the same bits). Without
+    branches on the velocity's sign (a coin flip per axis): the event loop 1.02x faster in 3D at
+    N = 1e4 (docs/performance-notes.md, session 17). Used by :func:`predict` and :func:`predict3`,
+    which pick the earliest face with selects as well."""
+    f = c + 1 if v > 0.0 else c
+    s = (f * w - x) / v
+    return s if v != 0.0 else math.inf
+
+
+@njit(inline="always", **JIT)
 def predict(P, Q, I, i, t, kind, nc, w, L, head):
     """Earliest event of particle i after time t: its next cell crossing and its collision candidate.
 
@@ -396,27 +459,14 @@ def predict(P, Q, I, i, t, kind, nc, w, L, head):
     yi = P[i, Y] + P[i, VY] * dtl
     vxi = P[i, VX]
     vyi = P[i, VY]
-    # --- cell crossing
-    tx = math.inf
-    kx = NO_EVENT
-    if vxi > 0.0:
-        tx = ((cx + 1) * w - xi) / vxi
-        kx = CROSS_XP
-    elif vxi < 0.0:
-        tx = (cx * w - xi) / vxi
-        kx = CROSS_XM
-    if vyi > 0.0:
-        s = ((cy + 1) * w - yi) / vyi
-        if s < tx:
-            tx = s
-            kx = CROSS_YP
-    elif vyi < 0.0:
-        s = (cy * w - yi) / vyi
-        if s < tx:
-            tx = s
-            kx = CROSS_YM
-    if tx < 0.0:
-        tx = 0.0
+    # --- cell crossing: the earliest face ahead, with selects (_face_time)
+    tx = _face_time(cx, w, xi, vxi)
+    kx = CROSS_XP if vxi > 0.0 else (CROSS_XM if vxi < 0.0 else NO_EVENT)
+    s = _face_time(cy, w, yi, vyi)
+    sooner = s < tx
+    tx = s if sooner else tx
+    kx = (CROSS_YP if vyi > 0.0 else CROSS_YM) if sooner else kx
+    tx = 0.0 if tx < 0.0 else tx
     Q[i, XT] = t + tx
     I[i, XK] = kx
     # --- cells to scan
@@ -692,37 +742,18 @@ def predict3(P, Q, I, i, t, kind, nc, w, L, head, sk, ss):
     vxi = P[i, VX]
     vyi = P[i, VY]
     vzi = P[i, VZ]
-    # --- cell crossing
-    tx = math.inf
-    kx = NO_EVENT
-    if vxi > 0.0:
-        tx = ((cx + 1) * w - xi) / vxi
-        kx = CROSS_XP
-    elif vxi < 0.0:
-        tx = (cx * w - xi) / vxi
-        kx = CROSS_XM
-    if vyi > 0.0:
-        s = ((cy + 1) * w - yi) / vyi
-        if s < tx:
-            tx = s
-            kx = CROSS_YP
-    elif vyi < 0.0:
-        s = (cy * w - yi) / vyi
-        if s < tx:
-            tx = s
-            kx = CROSS_YM
-    if vzi > 0.0:
-        s = ((cz + 1) * w - zi) / vzi
-        if s < tx:
-            tx = s
-            kx = CROSS_ZP
-    elif vzi < 0.0:
-        s = (cz * w - zi) / vzi
-        if s < tx:
-            tx = s
-            kx = CROSS_ZM
-    if tx < 0.0:
-        tx = 0.0
+    # --- cell crossing: the earliest face ahead, with selects (_face_time)
+    tx = _face_time(cx, w, xi, vxi)
+    kx = CROSS_XP if vxi > 0.0 else (CROSS_XM if vxi < 0.0 else NO_EVENT)
+    s = _face_time(cy, w, yi, vyi)
+    sooner = s < tx
+    tx = s if sooner else tx
+    kx = (CROSS_YP if vyi > 0.0 else CROSS_YM) if sooner else kx
+    s = _face_time(cz, w, zi, vzi)
+    sooner = s < tx
+    tx = s if sooner else tx
+    kx = (CROSS_ZP if vzi > 0.0 else CROSS_ZM) if sooner else kx
+    tx = 0.0 if tx < 0.0 else tx
     Q[i, XT] = t + tx
     I[i, XK] = kx
     # --- cells to scan

@@ -154,7 +154,8 @@ def test_predict3_matches_the_one_pass_scan_on_run_states(n, nu, mixture, nc):
 
 def test_predict3_matches_on_faces_edges_corners_touching_and_overlapping_spheres():
     """A cubic lattice with spacing exactly one cell (spheres on cell corners), spheres on faces and
-    edges, touching pairs (distance sigma in binary) and pairs overlapping by rounding, all moving."""
+    edges, touching pairs (distance sigma in binary) and pairs overlapping by rounding, all moving
+    but one, and velocity components of 0 and -0 (the crossing time's selects, session 17)."""
     sim = Simulation(Scene(n_particles=64, packing_fraction=0.05, dimension=3, seed=1), cell_factor=1.0)
     nc, w, L = sim.nc, sim.w, sim.L
     d = sim.scene.diameter
@@ -176,6 +177,11 @@ def test_predict3_matches_on_faces_edges_corners_touching_and_overlapping_sphere
     vel = rng.normal(size=(64, 3))
     vel[1] = -vel[0]
     vel[5] = -vel[4]
+    # velocity components of zero and minus zero (no face ahead on that axis) and a sphere at rest
+    vel[12, 0] = 0.0
+    vel[13, 1] = -0.0
+    vel[14, 1:] = 0.0
+    vel[15] = 0.0
     P = sim.P
     rows = np.argsort(sim.ids)
     P[rows, E.X], P[rows, E.Y], P[rows, E.Z] = (pos[:, 0] % L, pos[:, 1] % L, pos[:, 2] % L)
@@ -185,3 +191,6 @@ def test_predict3_matches_on_faces_edges_corners_touching_and_overlapping_sphere
     E.predict_all(P, sim.Q, sim.I, 0.0, nc, w, L, sim.head, sim.tk, sim.ti, sim.toff, sim._rank_arg)
     assert _check_all(sim, 0.0, (E.FULL, *CROSSINGS)) > 0
     assert _check_all(sim, 1e-3 * d, (E.FULL,)) > 0
+    at_rest = rows[15]
+    assert sim.Q[at_rest, E.XT] == math.inf and sim.I[at_rest, E.XK] == E.NO_EVENT
+    assert sim.I[rows[14], E.XK] in (E.CROSS_XP, E.CROSS_XM)  # moving along x only
