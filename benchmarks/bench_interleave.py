@@ -22,6 +22,9 @@ minute apart: its round ratios scattered by +-15 % on session 17's host. Here a 
 a fraction of a second apart; the median of the per-turn ratios (each tree's rate over the first
 tree's in the same turn) with its quartiles is printed.
 
+``--ranked`` re-sorts the rows once after the warm-up, as long runs from N = 30000 on do at every
+synchronisation, so that the event tree breaks ties by rank (``Simulation._rank_arg``).
+
 ``--align B`` copies every state array (P, Q, I, the tree, the cell heads) to B bytes past a
 64-byte boundary in every tree, so that no tree is favoured by where its arrays happened to land
 (an 80-byte 3D row straddles cache lines differently at each offset); -1 (default) leaves them where
@@ -94,6 +97,12 @@ def main(argv=None) -> int:
     ap.add_argument("--chunk", type=int, default=100_000, help="collisions per turn")
     ap.add_argument("--chunks", type=int, default=40, help="turns per tree")
     ap.add_argument("--align", type=int, default=-1, help="byte offset of every state array from 64 (0-63)")
+    ap.add_argument(
+        "--ranked",
+        action="store_true",
+        help="re-sort the rows once after the warm-up (Simulation._resort_rows), so that the event tree "
+        "breaks ties by rank, as long runs from N = 30000 on do",
+    )
     ap.add_argument("--json", action="store_true", help="print one JSON object")
     a = ap.parse_args(argv)
     if len(a.trees) < 2:
@@ -124,6 +133,8 @@ def main(argv=None) -> int:
             )
             sim = mod.Simulation(scene)
             sim.advance_collisions(max(1, int(a.warm * a.n)))
+            if a.ranked:
+                sim._resort_rows()
             if a.align >= 0:
                 for attr in STATE_ARRAYS:
                     setattr(sim, attr, _aligned_copy(getattr(sim, attr), a.align))
@@ -153,7 +164,8 @@ def main(argv=None) -> int:
         return 0
     print(
         f"N = {a.n}, {a.dimension}D, nu = {a.packing_fraction}, r = {a.restitution}, {a.chunks} turns of "
-        f"{a.chunk} collisions, align {a.align}: collisions per CPU-second, per-turn ratios to the first tree"
+        f"{a.chunk} collisions, align {a.align}{', ranked' if a.ranked else ''}: collisions per CPU-second, "
+        "per-turn ratios to the first tree"
     )
     for row in rows:
         print(

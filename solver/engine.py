@@ -239,7 +239,7 @@ def _min8(tk, b):
     The scan's branch was taken at random positions (the winner of a block is anywhere in it): with
     selects the tree update is 1.75x faster and the event loop 1.10x (3D) and 1.18x (2D) at N = 1e4
     (docs/performance-notes.md, session 17). Used by :func:`tree_update` and :func:`tree_rebuild`
-    where no ranks break ties."""
+    through :func:`_block_min`."""
     v0 = tk[b]
     v1 = tk[b + 1]
     v2 = tk[b + 2]
@@ -272,6 +272,41 @@ def _min8(tk, b):
     return a, ia
 
 
+@njit(inline="always", **JIT)
+def _block_min(tk, ti, b, lev, o1, rank):
+    """A tree block's smallest key and its position: :func:`_min8`, and where ranks break ties (after
+    a re-sort of the rows) and another key of the block equals a finite minimum, the scan that gives
+    the equal key of lowest rank (``rank[w]`` of the entries' winners w). Ties are rare, so the
+    ranked loop costs as much as the unranked one (session 17: the scan's branches were 1.75x the
+    selects' time; ranks are on for N >= 30000 in long runs, ``solver.simulation.RESORT_MIN_N``)."""
+    km, c = _min8(tk, b)
+    if rank is not None and km < math.inf:
+        ties = (
+            (tk[b] == km)
+            + (tk[b + 1] == km)
+            + (tk[b + 2] == km)
+            + (tk[b + 3] == km)
+            + (tk[b + 4] == km)
+            + (tk[b + 5] == km)
+            + (tk[b + 6] == km)
+            + (tk[b + 7] == km)
+        )
+        if ties > 1:
+            km = tk[b]
+            c = 0
+            for q in range(1, TREE_D):
+                v = tk[b + q]
+                if v < km:
+                    km = v
+                    c = q
+                elif v == km and v < math.inf:  # a tie: the lower rank wins
+                    wq = b + q if lev == 1 else ti[b + q - o1]
+                    wc = b + c if lev == 1 else ti[b + c - o1]
+                    if rank[wq] < rank[wc]:
+                        c = q
+    return km, c
+
+
 @njit(**JIT)
 def tree_build(tk, ti, off, key, rank=None):
     """Fill the tree from the particles' event times ``key`` (every node the minimum of its block)."""
@@ -296,21 +331,7 @@ def tree_rebuild(tk, ti, off, rank=None):
             b = off[lev - 1] + ((k - off[lev]) << TREE_SHIFT)
             if b >= off[lev]:
                 break  # padding of this level
-            if rank is None:
-                km, c = _min8(tk, b)
-            else:
-                km = tk[b]
-                c = 0
-                for q in range(1, TREE_D):
-                    v = tk[b + q]
-                    if v < km:
-                        km = v
-                        c = q
-                    elif v == km and v < math.inf:
-                        wq = b + q if lev == 1 else ti[b + q - o1]
-                        wc = b + c if lev == 1 else ti[b + c - o1]
-                        if rank[wq] < rank[wc]:
-                            c = q
+            km, c = _block_min(tk, ti, b, lev, o1, rank)
             tk[k] = km
             ti[k - o1] = b + c if lev == 1 else ti[b + c - o1]
 
@@ -327,10 +348,10 @@ def tree_update(tk, ti, off, i, key, la, rank=None):
     (and ranks) alone (a restored checkpoint rebuilds it exactly). The replay
     stops at the first node whose winner does not change: an update of a particle that neither was
     nor becomes a block's winner touches one block. Each block's minimum is found without branches
-    (:func:`_min8`) unless ranks break ties. No writes outside the path, unlike an indexed
-    heap, whose sift moves other particles and writes their heap positions into their rows (random
-    memory: a root update at N = 1e6 costs 175 ns here and took 293 ns in the 8-ary heap;
-    ``python benchmarks/bench_event_tree.py --heap-from b0d869f``, 2026-12-13).
+    (:func:`_block_min`; ranks are looked up only when a block holds a tie). No writes outside the
+    path, unlike an indexed heap, whose sift moves other particles and writes their heap positions
+    into their rows (random memory: a root update at N = 1e6 costs 175 ns here and took 293 ns in
+    the 8-ary heap; ``python benchmarks/bench_event_tree.py --heap-from b0d869f``, 2026-12-13).
     """
     tk[i] = key
     o1 = off[1]
@@ -339,21 +360,7 @@ def tree_update(tk, ti, off, i, key, la, rank=None):
     for lev in range(1, off.shape[0] - 1):
         p >>= TREE_SHIFT
         b = off[lev - 1] + (p << TREE_SHIFT)
-        if rank is None:
-            km, c = _min8(tk, b)
-        else:
-            km = tk[b]
-            c = 0
-            for q in range(1, TREE_D):
-                v = tk[b + q]
-                if v < km:
-                    km = v
-                    c = q
-                elif v == km and v < math.inf:  # a tie: the lower rank wins
-                    wq = b + q if lev == 1 else ti[b + q - o1]
-                    wc = b + c if lev == 1 else ti[b + c - o1]
-                    if rank[wq] < rank[wc]:
-                        c = q
+        km, c = _block_min(tk, ti, b, lev, o1, rank)
         wi = b + c if lev == 1 else ti[b + c - o1]  # a leaf's id is its index
         node = off[lev] + p
         if tk[node] == km and ti[node - o1] == wi:
