@@ -237,7 +237,8 @@ def _min8(tk, b):
     replaces (also with inf and NaN keys: the key returned is the scan's, bit for bit).
 
     The scan's branch was taken at random positions (the winner of a block is anywhere in it): with
-    selects the tree update is 1.75x faster and the event loop 1.10x (3D) and 1.18x (2D) at N = 1e4
+    selects a tree update takes 151 instead of 266 ticks (3D, N = 1e4, the profile build) and the
+    event loop is 1.10x (3D) and 1.18x (2D) faster at N = 1e4
     (docs/performance-notes.md, session 17). Used by :func:`tree_update` and :func:`tree_rebuild`
     through :func:`_block_min`."""
     v0 = tk[b]
@@ -276,9 +277,10 @@ def _min8(tk, b):
 def _block_min(tk, ti, b, lev, o1, rank):
     """A tree block's smallest key and its position: :func:`_min8`, and where ranks break ties (after
     a re-sort of the rows) and another key of the block equals a finite minimum, the scan that gives
-    the equal key of lowest rank (``rank[w]`` of the entries' winners w). Ties are rare, so the
-    ranked loop costs as much as the unranked one (session 17: the scan's branches were 1.75x the
-    selects' time; ranks are on for N >= 30000 in long runs, ``solver.simulation.RESORT_MIN_N``)."""
+    the equal key of lowest rank (``rank[w]`` of the entries' winners w). Ties are rare, so a ranked
+    tree nearly always takes the selects' path: 1.13x (3D) and 1.17x (2D) at N = 1e5 with ranks
+    (docs/performance-notes.md, session 17; ranks are on for N >= 30000 in long runs,
+    ``solver.simulation.RESORT_MIN_N``)."""
     km, c = _min8(tk, b)
     if rank is not None and km < math.inf:
         ties = (
