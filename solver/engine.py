@@ -230,6 +230,13 @@ def tree_alloc(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 @njit(inline="always", **JIT)
+def _pick(vl, il, vr, ir):
+    """The left (key, position) unless the right key is smaller: one match of :func:`_min8`."""
+    right = vr < vl
+    return (vr if right else vl), (ir if right else il)
+
+
+@njit(inline="always", **JIT)
 def _min8(tk, b):
     """The smallest of the 8 keys ``tk[b:b + 8]`` and its position in the block, the first one on ties,
     without branches: a knock-out in three rounds where the right key of a pair wins only if it is
@@ -241,36 +248,13 @@ def _min8(tk, b):
     event loop is 1.10x (3D) and 1.18x (2D) faster at N = 1e4
     (docs/performance-notes.md, session 17). Used by :func:`tree_update` and :func:`tree_rebuild`
     through :func:`_block_min`."""
-    v0 = tk[b]
-    v1 = tk[b + 1]
-    v2 = tk[b + 2]
-    v3 = tk[b + 3]
-    v4 = tk[b + 4]
-    v5 = tk[b + 5]
-    v6 = tk[b + 6]
-    v7 = tk[b + 7]
-    t = v1 < v0
-    a = v1 if t else v0
-    ia = 1 if t else 0
-    t = v3 < v2
-    bb = v3 if t else v2
-    ib = 3 if t else 2
-    t = v5 < v4
-    cc = v5 if t else v4
-    ic = 5 if t else 4
-    t = v7 < v6
-    dd = v7 if t else v6
-    id_ = 7 if t else 6
-    t = bb < a
-    a = bb if t else a
-    ia = ib if t else ia
-    t = dd < cc
-    cc = dd if t else cc
-    ic = id_ if t else ic
-    t = cc < a
-    a = cc if t else a
-    ia = ic if t else ia
-    return a, ia
+    a, ia = _pick(tk[b], 0, tk[b + 1], 1)
+    c, ic = _pick(tk[b + 2], 2, tk[b + 3], 3)
+    e, ie = _pick(tk[b + 4], 4, tk[b + 5], 5)
+    g, ig = _pick(tk[b + 6], 6, tk[b + 7], 7)
+    a, ia = _pick(a, ia, c, ic)
+    e, ie = _pick(e, ie, g, ig)
+    return _pick(a, ia, e, ie)
 
 
 @njit(inline="always", **JIT)

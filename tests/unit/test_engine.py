@@ -497,37 +497,3 @@ def test_checkpoint_of_a_resorted_run_continues_bitwise(tmp_path):
     assert a.collisions == b.collisions
     np.testing.assert_array_equal(a.positions, b.positions)
     np.testing.assert_array_equal(a.velocities, b.velocities)
-
-
-def test_crossing_time_with_zero_velocity_components_is_the_branching_one_in_2d():
-    """The crossing time and face (predict's selects, session 17) equal the branching formula bit
-    for bit, for velocity components of 0 and -0, disks at rest and disks on cell faces."""
-    sim = Simulation(Scene(n_particles=64, packing_fraction=0.2, seed=2))
-    P, nc, w = sim.P, sim.nc, sim.w
-    rng = np.random.default_rng(3)
-    P[:8, E.VX] = 0.0
-    P[8:16, E.VY] = -0.0
-    P[16:20, E.VX] = P[16:20, E.VY] = 0.0  # at rest
-    P[20:28, E.X] = (rng.integers(0, nc, 8) * w) % sim.L  # on a face
-    P[:, E.TL] = 0.0
-    E.build_cells(P, sim.I, nc, w, sim.head)
-    t = 0.25
-    E.predict_all(P, sim.Q, sim.I, t, nc, w, sim.L, sim.head, sim.tk, sim.ti, sim.toff, sim._rank_arg)
-    for i in range(P.shape[0]):
-        c = int(sim.I[i, E.CELL])
-        tx, kx = math.inf, E.NO_EVENT
-        for v, x, cc, kp, km in (
-            (P[i, E.VX], P[i, E.X] + P[i, E.VX] * t, c % nc, E.CROSS_XP, E.CROSS_XM),
-            (P[i, E.VY], P[i, E.Y] + P[i, E.VY] * t, c // nc, E.CROSS_YP, E.CROSS_YM),
-        ):
-            if v > 0.0:
-                s, k = ((cc + 1) * w - x) / v, kp
-            elif v < 0.0:
-                s, k = (cc * w - x) / v, km
-            else:
-                continue
-            if kp == E.CROSS_XP or s < tx:
-                tx, kx = s, k
-        tx = 0.0 if tx < 0.0 else tx
-        assert sim.Q[i, E.XT] == t + tx and sim.I[i, E.XK] == kx, i
-    assert np.all(sim.Q[16:20, E.XT] == math.inf) and np.all(sim.I[16:20, E.XK] == E.NO_EVENT)

@@ -196,3 +196,24 @@ def test_cooling_clusters():
     sim.advance_collisions(400 * 60)
     t = float(sim.tk[sim.toff[-2]])
     _check_all(sim.P, sim.Q.copy(), sim.I.copy(), sim.head, sim.nc, sim.w, sim.L, t)
+
+
+def test_zero_velocity_components_disks_at_rest_and_on_faces():
+    """Velocity components of 0 and -0 (no face ahead on that axis: the crossing time's selects,
+    session 17), disks at rest (no crossing at all) and disks on cell faces."""
+    rng = np.random.default_rng(7)
+    nc, d = 5, 1.0
+    L = nc * 1.25 * d
+    w = L / nc
+    pos = rng.random((40, 2)) * L
+    pos[:8, 0] = rng.integers(0, nc, 8) * w  # on an x face
+    pos[8:12, 1] = rng.integers(0, nc, 4) * w  # on a y face
+    vel = rng.normal(size=(40, 2))
+    vel[:6, 0] = 0.0
+    vel[6:12, 1] = -0.0
+    vel[12:16] = 0.0  # at rest
+    P, Q, I, head, w = _state(pos, vel, 0.3 * d, L, nc, rng=rng)
+    _check_all(P, Q, I, head, nc, w, L, 0.0)
+    for i in range(12, 16):
+        assert E.predict(P, Q, I, i, 0.0, E.FULL, nc, w, L, head) >= 0.0
+        assert Q[i, E.XT] == math.inf and I[i, E.XK] == E.NO_EVENT
