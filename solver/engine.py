@@ -422,11 +422,23 @@ def _face_time(c, w, x, v):
     ``w``) ahead of it: ``((c + 1) w - x) / v`` for v > 0, ``(c w - x) / v`` for v < 0, inf for
     v = 0 (also -0.0), the expressions of the branches this replaces (so the same bits). Without
     branches on the velocity's sign (a coin flip per axis): the event loop 1.02x faster in 3D at
-    N = 1e4 (docs/performance-notes.md, session 17). Used by :func:`predict` and :func:`predict3`,
-    which pick the earliest face with selects as well."""
+    N = 1e4 (docs/performance-notes.md, session 17). Used by :func:`predict` and :func:`predict3`
+    through :func:`_earlier_face`."""
     f = c + 1 if v > 0.0 else c
     s = (f * w - x) / v
     return s if v != 0.0 else math.inf
+
+
+@njit(inline="always", **JIT)
+def _earlier_face(tx, kx, c, w, x, v, k_plus, k_minus):
+    """``(tx, kx)``, the earliest crossing so far and its face, or this axis's face ahead
+    (:func:`_face_time`; ``k_plus`` for v > 0, ``k_minus`` for v < 0) if it comes sooner (``<``: on a
+    tie the earlier axis keeps it, as in the branches this replaces); an axis with v = 0 has none.
+    The y and z axes of :func:`predict` and :func:`predict3` (the x axis sets ``(tx, kx)`` as the
+    branches did, also when its time overflows to inf)."""
+    s = _face_time(c, w, x, v)
+    sooner = s < tx
+    return (s if sooner else tx), ((k_plus if v > 0.0 else k_minus) if sooner else kx)
 
 
 @njit(inline="always", **JIT)
@@ -452,13 +464,10 @@ def predict(P, Q, I, i, t, kind, nc, w, L, head):
     yi = P[i, Y] + P[i, VY] * dtl
     vxi = P[i, VX]
     vyi = P[i, VY]
-    # --- cell crossing: the earliest face ahead, with selects (_face_time)
-    tx = _face_time(cx, w, xi, vxi)
+    # --- cell crossing: the earliest face ahead, with selects (_earlier_face)
+    tx = _face_time(cx, w, xi, vxi)  # the x face sets (tx, kx) whatever its time, as the branches did
     kx = CROSS_XP if vxi > 0.0 else (CROSS_XM if vxi < 0.0 else NO_EVENT)
-    s = _face_time(cy, w, yi, vyi)
-    sooner = s < tx
-    tx = s if sooner else tx
-    kx = (CROSS_YP if vyi > 0.0 else CROSS_YM) if sooner else kx
+    tx, kx = _earlier_face(tx, kx, cy, w, yi, vyi, CROSS_YP, CROSS_YM)
     tx = 0.0 if tx < 0.0 else tx
     Q[i, XT] = t + tx
     I[i, XK] = kx
@@ -735,17 +744,11 @@ def predict3(P, Q, I, i, t, kind, nc, w, L, head, sk, ss):
     vxi = P[i, VX]
     vyi = P[i, VY]
     vzi = P[i, VZ]
-    # --- cell crossing: the earliest face ahead, with selects (_face_time)
-    tx = _face_time(cx, w, xi, vxi)
+    # --- cell crossing: the earliest face ahead, with selects (_earlier_face)
+    tx = _face_time(cx, w, xi, vxi)  # the x face sets (tx, kx) whatever its time, as the branches did
     kx = CROSS_XP if vxi > 0.0 else (CROSS_XM if vxi < 0.0 else NO_EVENT)
-    s = _face_time(cy, w, yi, vyi)
-    sooner = s < tx
-    tx = s if sooner else tx
-    kx = (CROSS_YP if vyi > 0.0 else CROSS_YM) if sooner else kx
-    s = _face_time(cz, w, zi, vzi)
-    sooner = s < tx
-    tx = s if sooner else tx
-    kx = (CROSS_ZP if vzi > 0.0 else CROSS_ZM) if sooner else kx
+    tx, kx = _earlier_face(tx, kx, cy, w, yi, vyi, CROSS_YP, CROSS_YM)
+    tx, kx = _earlier_face(tx, kx, cz, w, zi, vzi, CROSS_ZP, CROSS_ZM)
     tx = 0.0 if tx < 0.0 else tx
     Q[i, XT] = t + tx
     I[i, XK] = kx
