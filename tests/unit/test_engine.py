@@ -9,8 +9,9 @@ from solver import InelasticCollapseError, Scene, Simulation
 from solver import engine as E
 
 
-def _check_tree(tk, ti, off, key):
-    """Every node is (smallest key, lowest leaf index with it) of its subtree; padding is +inf."""
+def _check_tree(tk, ti, off, key, rank=None):
+    """Every node is (smallest key, lowest leaf index with it) of its subtree; padding is +inf. With
+    ``rank``, ties between equal finite keys go to the leaf of lower rank instead."""
     n = key.shape[0]
     np.testing.assert_array_equal(tk[:n], key)
     assert np.all(np.isinf(tk[n : off[1]]))
@@ -22,6 +23,10 @@ def _check_tree(tk, ti, off, key):
         blocks = keys.reshape(-1, E.TREE_D)
         real = min(m, blocks.shape[0])
         c = np.argmin(blocks, axis=1)  # first minimum: the lowest index
+        if rank is not None:
+            for k in np.nonzero(np.isfinite(blocks.min(axis=1)))[0]:
+                tied = np.nonzero(blocks[k] == blocks[k].min())[0]
+                c[k] = min(tied, key=lambda q: rank[leaf_of.reshape(-1, E.TREE_D)[k, q]])
         want_k = blocks[np.arange(blocks.shape[0]), c]
         want_i = leaf_of.reshape(-1, E.TREE_D)[np.arange(blocks.shape[0]), c]
         got_k = tk[off[lev] : off[lev] + real]
@@ -52,31 +57,6 @@ def test_tournament_tree_holds_the_earliest_event_of_every_subtree(n):
         assert tk[root] == key.min() and ti[root - off[1]] == np.argmin(key)
 
 
-def _check_tree_ranked(tk, ti, off, key, rank):
-    """As _check_tree, with ties between equal finite keys going to the leaf of lower rank."""
-    n = key.shape[0]
-    np.testing.assert_array_equal(tk[:n], key)
-    o1 = off[1]
-    leaf_of = np.arange(off[1])
-    keys = tk[: off[1]]
-    for lev in range(1, len(off) - 1):
-        m = off[lev + 1] - off[lev]
-        blocks = keys.reshape(-1, E.TREE_D)
-        lb = leaf_of.reshape(-1, E.TREE_D)
-        real = min(m, blocks.shape[0])
-        for k in range(real):
-            kmin = blocks[k].min()
-            cand = [q for q in range(E.TREE_D) if blocks[k, q] == kmin]
-            if math.isfinite(kmin):
-                c = min(cand, key=lambda q: rank[lb[k, q]])
-            else:
-                c = 0
-            assert tk[off[lev] + k] == kmin and ti[off[lev] - o1 + k] == lb[k, c], (lev, k)
-        keys = tk[off[lev] : off[lev + 1]]
-        got = ti[off[lev] - o1 : off[lev] - o1 + real]
-        leaf_of = np.concatenate([got, np.full(m - real, -1)])
-
-
 @pytest.mark.parametrize("n", [9, 700, 5000])
 def test_tree_with_ranks_breaks_ties_by_rank_after_updates(n):
     """After a re-sort the tree breaks ties between equal finite keys by rank (the rows' order at the
@@ -87,12 +67,12 @@ def test_tree_with_ranks_breaks_ties_by_rank_after_updates(n):
     key = rng.choice([0.25, 0.5, 0.75, math.inf], size=n)
     off, tk, ti = E.tree_alloc(n)
     E.tree_build(tk, ti, off, key, rank)
-    _check_tree_ranked(tk, ti, off, key, rank)
+    _check_tree(tk, ti, off, key, rank)
     for _ in range(4000):
         i = int(rng.integers(n))
         key[i] = rng.choice([rng.random(), 0.25, 0.5, math.inf])
         E.tree_update(tk, ti, off, i, key[i], 0, rank)
-    _check_tree_ranked(tk, ti, off, key, rank)
+    _check_tree(tk, ti, off, key, rank)
 
 
 def test_tree_update_reports_new_winners_of_the_lookahead_level():
