@@ -1,0 +1,283 @@
+"""The 3D event loop against its own line-by-line C transcription: is numba or the algorithm the limit?
+
+::
+
+    python benchmarks/bench_c_transcription.py                      # N = 1e4, nu = 0.25, 8 rounds
+    python benchmarks/bench_c_transcription.py --n 100000 --rounds 6
+    python benchmarks/bench_c_transcription.py --cc "python -m ziglang cc" --json   # clang (ziglang)
+
+``benchmarks/c/loop3.c`` is the elastic 3D cell loop of ``solver/engine.py`` (``make_advance`` with
+``dimension=3``: ``predict3``, ``tree_update``, ``move_to3``, ``collide3``, ``cross3``, the cell
+lists) written out in C with the same operations in the same order. The script compiles it
+(``--cc``, a command, default ``$CC`` or ``gcc``; ``--cflags`` plus ``-ffp-contract=off``, since a
+fused multiply-add would change the bits, and numba does not contract), builds one equilibrated elastic
+state, and then, for each round, writes the state to a file, runs ``--events`` events with the
+numba loop (called directly, without synchronisations) and with the C program from the same state,
+in alternating order, and compares the two final states (P, Q, I and the event tree) bit for bit.
+A round whose states differ stops the script with exit code 1 and no speed: the transcription no
+longer matches the engine. The numba loop runs without the upcoming-event lookahead (the C program
+has none; from N = 30000 on the engine's own runs use it, results do not depend on it).
+
+``--second-candidate`` also builds loop3.c with ``-DSECOND_CANDIDATE``, a variant that is not the
+engine's algorithm (each sphere keeps its second-earliest contact, which replaces a candidate gone
+stale: fewer full predictions), runs it from the same state in each round, checks that it keeps the
+elastic gas's kinetic energy (relative change <= 1e-9, else exit code 1) and reports its speed over
+the plain C program's.
+
+Printed: per round both rates (collisions per CPU-second; the C program times its loop alone) and
+the ratio numba / C; then the median ratio and its quartiles. Needs a C compiler; not a test
+(pytest does not collect it; tests/unit/test_c_transcription.py checks it on a small box).
+Results: docs/performance-notes.md, session 19.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shlex
+import shutil
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+SOURCE = REPO / "benchmarks" / "c" / "loop3.c"
+
+
+def _compile(cc: str, cflags: str, dest: Path, name: str = "loop3", defines: tuple[str, ...] = ()) -> Path:
+    words = shlex.split(cc)
+    exe = shutil.which(words[0]) if words else None
+    if exe is None:
+        raise SystemExit(f"bench_c_transcription: C compiler {cc!r} not found (set --cc or $CC)")
+    out = dest / name
+    cmd = [
+        exe,
+        *words[1:],
+        *shlex.split(cflags),
+        "-ffp-contract=off",
+        *defines,
+        "-o",
+        str(out),
+        str(SOURCE),
+        "-lm",
+    ]
+    res = subprocess.run(cmd, capture_output=True, text=True)
+    if res.returncode != 0:
+        raise SystemExit(f"bench_c_transcription: {' '.join(cmd)} failed:\n{res.stderr}")
+    return out
+
+
+def _run_c(exe: Path, state_in: Path, state_out: Path, events: int) -> dict[str, float]:
+    """One run of the compiled loop: its printed fields ("events", "rate_Mps", ...) as numbers."""
+    res = subprocess.run(
+        [str(exe), str(state_in), str(state_out), str(events)], capture_output=True, text=True
+    )
+    if res.returncode != 0:
+        raise SystemExit(f"bench_c_transcription: {exe.name} failed: {res.stderr.strip()}")
+    f = res.stdout.split()
+    return {k: float(v) for k, v in zip(f[0::2], f[1::2])}
+
+
+def _kinetic_energy(P: np.ndarray) -> float:
+    from solver import engine as E
+
+    v2 = P[:, E.VX] ** 2 + P[:, E.VY] ** 2 + P[:, E.VZ] ** 2
+    return float(np.sum(0.5 / P[:, E.IMASS] * v2))
+
+
+def _dump(sim, path: Path) -> None:
+    """The loop's state in loop3.c's input format (header, then the arrays, C order)."""
+    arrays = (
+        (sim.P, np.float64),
+        (sim.Q, np.float64),
+        (sim.I, np.int32),
+        (sim.head, np.int32),
+        (sim.tk, np.float64),
+        (sim.ti, np.int32),
+        (sim.toff, np.int64),
+    )
+    with open(path, "wb") as f:
+        hdr = [sim.scene.n_particles, sim.nc, sim.head.size, sim.tk.size, sim.ti.size, sim.toff.size]
+        np.array(hdr, dtype=np.int64).tofile(f)
+        np.array([sim.w, sim.L], dtype=np.float64).tofile(f)
+        for a, dt in arrays:
+            np.ascontiguousarray(a, dtype=dt).tofile(f)
+
+
+def _read_out(sim, path: Path) -> dict[str, np.ndarray]:
+    out = {}
+    with open(path, "rb") as f:
+        for name, dt in (
+            ("P", np.float64),
+            ("Q", np.float64),
+            ("I", np.int32),
+            ("tk", np.float64),
+            ("ti", np.int32),
+        ):
+            ref = getattr(sim, name)
+            out[name] = np.fromfile(f, dtype=dt, count=ref.size).reshape(ref.shape)
+    return out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--n", type=int, default=10_000, help="spheres (default 10000)")
+    ap.add_argument("--packing-fraction", type=float, default=0.25)
+    ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--warm", type=float, default=2.0, help="collisions per sphere before the rounds")
+    ap.add_argument("--events", type=int, default=1_000_000, help="events per round (default 1e6)")
+    ap.add_argument("--rounds", type=int, default=8)
+    ap.add_argument(
+        "--cc", default=os.environ.get("CC", "gcc"), help="C compiler command (default $CC or gcc)"
+    )
+    ap.add_argument(
+        "--cflags",
+        default="-O3 -march=native",
+        help='flags, e.g. --cflags="-O2 -march=native" (-ffp-contract=off is always added)',
+    )
+    ap.add_argument(
+        "--second-candidate",
+        action="store_true",
+        help="also run loop3.c's SECOND_CANDIDATE variant (not the engine's algorithm) against the C loop",
+    )
+    ap.add_argument("--json", action="store_true", help="print one JSON document")
+    a = ap.parse_args(argv)
+    if a.events < 1 or a.rounds < 1 or a.warm < 0:
+        ap.error("--events and --rounds must be >= 1 and --warm >= 0")
+
+    from solver import Scene, Simulation
+    from solver import engine as E
+
+    scene = Scene(
+        n_particles=a.n, packing_fraction=a.packing_fraction, restitution=1.0, seed=a.seed, dimension=3
+    )
+    sim = Simulation(scene, neighbour_list=False)
+    sim.lookahead = 0  # the transcription has no lookahead; results do not depend on it
+    sim.advance_collisions(max(1, int(a.warm * a.n)))
+    if sim._rank_arg is not None:
+        raise SystemExit("bench_c_transcription: the rows were re-sorted (ranked ties): use a smaller --warm")
+    kernel = sim._kernel(1.0, 0.0)
+    rows = []
+    with tempfile.TemporaryDirectory(prefix="coolgas-c-") as tmp:
+        tmp = Path(tmp)
+        exe = _compile(a.cc, a.cflags, tmp)
+        variant = (
+            _compile(a.cc, a.cflags, tmp, "loop3_second", ("-DSECOND_CANDIDATE",))
+            if a.second_candidate
+            else None
+        )
+        state_in, state_out, variant_out = tmp / "state.bin", tmp / "out.bin", tmp / "variant.bin"
+        got = {}  # this round's rates
+        for rnd in range(a.rounds):
+            _dump(sim, state_in)
+            k0 = _kinetic_energy(sim.P)
+            got.clear()
+
+            def run_numba():
+                c0 = int(sim.stats[E.S_COLL])
+                t0 = time.process_time()
+                kernel(
+                    sim.P, sim.Q, sim.I, sim.nc, sim.w, sim.L, sim.head, sim.tk, sim.ti, sim.toff, 0,
+                    sim.streak, sim.stats, sim.fstats, 1.0, 0.0, 1e300, a.events, 1 << 62, sim._t_ref,
+                    sim.prof, None,
+                )  # fmt: skip
+                got["numba"] = (int(sim.stats[E.S_COLL]) - c0) / (time.process_time() - t0)
+
+            def run_c():
+                got["c"] = _run_c(exe, state_in, state_out, a.events)["rate_Mps"] * 1e6
+
+            def run_variant():
+                got["variant"] = _run_c(variant, state_in, variant_out, a.events)
+
+            runs = [run_numba, run_c] + ([run_variant] if variant else [])
+            for run in runs if rnd % 2 == 0 else runs[::-1]:
+                run()
+            out = _read_out(sim, state_out)
+            same = all(
+                np.array_equal(out[k].view(np.uint8), np.ascontiguousarray(getattr(sim, k)).view(np.uint8))
+                for k in out
+            )
+            if not same:
+                differ = [k for k in out if not np.array_equal(out[k], getattr(sim, k))]
+                print(
+                    f"bench_c_transcription: round {rnd + 1}: the C state differs from the engine's in "
+                    f"{differ}: benchmarks/c/loop3.c no longer matches solver/engine.py (or --cflags changed "
+                    "its arithmetic); no speed reported",
+                    file=sys.stderr,
+                )
+                return 1
+            row = dict(round=rnd + 1, numba=got["numba"], c=got["c"], ratio=got["numba"] / got["c"])
+            text = (
+                f"round {rnd + 1}: numba {got['numba'] / 1e6:.3f} M/s, C {got['c'] / 1e6:.3f} M/s, "
+                f"numba / C {row['ratio']:.3f}, states identical"
+            )
+            if variant:
+                v = got["variant"]
+                drift = abs(v["kinetic_energy"] - k0) / k0  # elastic: the energy must stay
+                if drift > 1e-9:
+                    print(
+                        f"bench_c_transcription: round {rnd + 1}: the SECOND_CANDIDATE variant changed the "
+                        f"kinetic energy by {drift:.3g} (relative) in an elastic gas: it is wrong; "
+                        "no speed reported",
+                        file=sys.stderr,
+                    )
+                    return 1
+                row.update(
+                    variant=v["rate_Mps"] * 1e6,
+                    variant_ratio=v["rate_Mps"] * 1e6 / got["c"],
+                    promoted_per_stale=v["promoted"] / max(v["stale"], 1),
+                    partial_after_stale_per_crossing=v["partial_after_stale"] / max(v["crossings"], 1),
+                )
+                text += (
+                    f"; variant {row['variant'] / 1e6:.3f} M/s, variant / C {row['variant_ratio']:.3f} "
+                    f"({row['promoted_per_stale']:.0%} of stale candidates replaced, "
+                    f"energy kept to {drift:.1e})"
+                )
+            rows.append(row)
+            if not a.json:
+                print(text, flush=True)
+
+    def med_q(key):
+        vals = [r[key] for r in rows]
+        q = statistics.quantiles(vals, n=4) if len(vals) >= 2 else [vals[0]] * 3
+        return statistics.median(vals), q[0], q[2]
+
+    m, q1, q3 = med_q("ratio")
+    summary = dict(
+        n=a.n,
+        packing_fraction=a.packing_fraction,
+        cc=a.cc,
+        cflags=a.cflags + " -ffp-contract=off",
+        events=a.events,
+        median_numba=statistics.median(r["numba"] for r in rows),
+        median_c=statistics.median(r["c"] for r in rows),
+        median_ratio=m,
+        q1=q1,
+        q3=q3,
+        rounds=rows,
+    )
+    if variant:
+        vm, vq1, vq3 = med_q("variant_ratio")
+        summary.update(median_variant_ratio=vm, variant_q1=vq1, variant_q3=vq3)
+    if a.json:
+        print(json.dumps(summary))
+    else:
+        print(
+            f"N = {a.n}, nu = {a.packing_fraction}, {a.cc} {summary['cflags']}: "
+            f"numba {summary['median_numba'] / 1e6:.3f} M/s, C {summary['median_c'] / 1e6:.3f} M/s "
+            f"(medians); numba / C {m:.3f} (quartiles {q1:.3f}-{q3:.3f}); every round's final states "
+            "bit for bit the same"
+        )
+        if variant:
+            print(f"SECOND_CANDIDATE variant / C: {vm:.3f} (quartiles {vq1:.3f}-{vq3:.3f})")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
