@@ -5,6 +5,7 @@
     python benchmarks/bench_c_transcription.py                      # N = 1e4, nu = 0.25, 8 rounds
     python benchmarks/bench_c_transcription.py --n 100000 --rounds 6
     python benchmarks/bench_c_transcription.py --cc "python -m ziglang cc" --json   # clang (ziglang)
+    python benchmarks/bench_c_transcription.py --variant second-candidate --variant half-cells
 
 ``benchmarks/c/loop3.c`` is the elastic 3D cell loop of ``solver/engine.py`` (``make_advance`` with
 ``dimension=3``: ``predict3``, ``tree_update``, ``move_to3``, ``collide3``, ``cross3``, the cell
@@ -18,11 +19,14 @@ A round whose states differ stops the script with exit code 1 and no speed: the 
 longer matches the engine. The numba loop runs without the upcoming-event lookahead (the C program
 has none; from N = 30000 on the engine's own runs use it, results do not depend on it).
 
-``--second-candidate`` also builds loop3.c with ``-DSECOND_CANDIDATE``, a variant that is not the
-engine's algorithm (each sphere keeps its second-earliest contact, which replaces a candidate gone
-stale: fewer full predictions), runs it from the same state in each round, checks that it keeps the
-elastic gas's kinetic energy (relative change <= 1e-9, else exit code 1) and reports its speed over
-the plain C program's.
+``--variant NAME`` (repeatable) also builds a variant of loop3.c that is not the engine's algorithm
+and not bit for bit, runs it from the same state in each round and reports its speed over the plain
+C program's: ``second-candidate`` (each sphere keeps its second-earliest contact, which replaces a
+candidate gone stale: fewer full predictions) and ``half-cells`` (cells of half a diameter, the 125
+around a sphere walked by occupancy bits: fewer candidates, twice the crossings). A variant must keep
+the elastic gas's kinetic energy (relative change <= 1e-9) and leave no overlapping pair (exit code 1
+otherwise); its collisions per unit of simulated time are printed against the transcription's (the
+same gas: they agree to a few 0.1 %).
 
 Printed: per round both rates (collisions per CPU-second; the C program times its loop alone) and
 the ratio numba / C; then the median ratio and its quartiles. Needs a C compiler; not a test
@@ -33,6 +37,7 @@ Results: docs/performance-notes.md, session 19.
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import os
 import shlex
@@ -125,6 +130,35 @@ def _read_out(sim, path: Path) -> dict[str, np.ndarray]:
     return out
 
 
+#: loop3.c's variants (not the engine's algorithm, not bit for bit): option value -> (define, what)
+VARIANTS = {
+    "second-candidate": ("-DSECOND_CANDIDATE", "a second candidate for stale events"),
+    "half-cells": ("-DHALF_CELLS", "cells of half a diameter, 125 of them walked by occupancy bits"),
+}
+
+
+def _overlaps(P: np.ndarray, t: float, L: float) -> int:
+    """Pairs closer than contact (by more than 1e-9 of it) with every sphere moved to time t."""
+    from scipy.spatial import cKDTree
+
+    from solver import engine as E
+
+    dt = t - P[:, E.TL]
+    x = np.stack(
+        [P[:, E.X] + P[:, E.VX] * dt, P[:, E.Y] + P[:, E.VY] * dt, P[:, E.Z] + P[:, E.VZ] * dt], axis=1
+    )
+    x = np.mod(x, L)
+    x[x >= L] -= L
+    rad = P[:, E.RAD]
+    pairs = cKDTree(x, boxsize=L).query_pairs(2.0 * float(rad.max()), output_type="ndarray")
+    if len(pairs) == 0:
+        return 0
+    d = x[pairs[:, 0]] - x[pairs[:, 1]]
+    d -= L * np.round(d / L)
+    gap = np.sqrt(np.sum(d * d, axis=1)) - (rad[pairs[:, 0]] + rad[pairs[:, 1]]) * (1.0 - 1e-9)
+    return int(np.sum(gap < 0.0))
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--n", type=int, default=10_000, help="spheres (default 10000)")
@@ -142,14 +176,17 @@ def main(argv=None) -> int:
         help='flags, e.g. --cflags="-O2 -march=native" (-ffp-contract=off is always added)',
     )
     ap.add_argument(
-        "--second-candidate",
-        action="store_true",
-        help="also run loop3.c's SECOND_CANDIDATE variant (not the engine's algorithm) against the C loop",
+        "--variant",
+        action="append",
+        choices=sorted(VARIANTS),
+        default=[],
+        help="also run this variant of loop3.c (not the engine's algorithm) against the C loop; repeatable",
     )
     ap.add_argument("--json", action="store_true", help="print one JSON document")
     a = ap.parse_args(argv)
     if a.events < 1 or a.rounds < 1 or a.warm < 0:
         ap.error("--events and --rounds must be >= 1 and --warm >= 0")
+    variants = list(dict.fromkeys(a.variant))
 
     from solver import Scene, Simulation
     from solver import engine as E
@@ -163,21 +200,19 @@ def main(argv=None) -> int:
     if sim._rank_arg is not None:
         raise SystemExit("bench_c_transcription: the rows were re-sorted (ranked ties): use a smaller --warm")
     kernel = sim._kernel(1.0, 0.0)
+    root = int(sim.toff[-2])
     rows = []
     with tempfile.TemporaryDirectory(prefix="coolgas-c-") as tmp:
         tmp = Path(tmp)
         exe = _compile(a.cc, a.cflags, tmp)
-        variant = (
-            _compile(a.cc, a.cflags, tmp, "loop3_second", ("-DSECOND_CANDIDATE",))
-            if a.second_candidate
-            else None
-        )
+        vexe = {v: _compile(a.cc, a.cflags, tmp, f"loop3_{v}", (VARIANTS[v][0],)) for v in variants}
         state_in, state_out, variant_out = tmp / "state.bin", tmp / "out.bin", tmp / "variant.bin"
-        got = {}  # this round's rates
+        got = {}  # this round's results
         for rnd in range(a.rounds):
             _dump(sim, state_in)
-            k0 = _kinetic_energy(sim.P)
             got.clear()
+            got["k0"] = _kinetic_energy(sim.P)
+            got["t_start"] = t_start = float(sim.tk[root])
 
             def run_numba():
                 c0 = int(sim.stats[E.S_COLL])
@@ -190,12 +225,18 @@ def main(argv=None) -> int:
                 got["numba"] = (int(sim.stats[E.S_COLL]) - c0) / (time.process_time() - t0)
 
             def run_c():
-                got["c"] = _run_c(exe, state_in, state_out, a.events)["rate_Mps"] * 1e6
+                got["c"] = _run_c(exe, state_in, state_out, a.events)
 
-            def run_variant():
-                got["variant"] = _run_c(variant, state_in, variant_out, a.events)
+            def run_variant(v):
+                res = _run_c(vexe[v], state_in, variant_out, a.events)
+                out = _read_out(sim, variant_out)
+                t_end = float(out["tk"][root])
+                res["drift"] = abs(res["kinetic_energy"] - got["k0"]) / got["k0"]  # elastic: the energy stays
+                res["overlaps"] = _overlaps(out["P"], t_end, sim.L)
+                res["per_time"] = res["collisions"] / (t_end - got["t_start"])
+                got[v] = res
 
-            runs = [run_numba, run_c] + ([run_variant] if variant else [])
+            runs = [run_numba, run_c] + [functools.partial(run_variant, v) for v in variants]
             for run in runs if rnd % 2 == 0 else runs[::-1]:
                 run()
             out = _read_out(sim, state_out)
@@ -212,43 +253,47 @@ def main(argv=None) -> int:
                     file=sys.stderr,
                 )
                 return 1
-            row = dict(round=rnd + 1, numba=got["numba"], c=got["c"], ratio=got["numba"] / got["c"])
+            c_rate = got["c"]["rate_Mps"] * 1e6
+            c_per_time = got["c"]["collisions"] / (float(sim.tk[root]) - t_start)
+            row = dict(round=rnd + 1, numba=got["numba"], c=c_rate, ratio=got["numba"] / c_rate)
             text = (
-                f"round {rnd + 1}: numba {got['numba'] / 1e6:.3f} M/s, C {got['c'] / 1e6:.3f} M/s, "
+                f"round {rnd + 1}: numba {got['numba'] / 1e6:.3f} M/s, C {c_rate / 1e6:.3f} M/s, "
                 f"numba / C {row['ratio']:.3f}, states identical"
             )
-            if variant:
-                v = got["variant"]
-                drift = abs(v["kinetic_energy"] - k0) / k0  # elastic: the energy must stay
-                if drift > 1e-9:
+            for v in variants:
+                r = got[v]
+                if r["drift"] > 1e-9 or r["overlaps"]:
                     print(
-                        f"bench_c_transcription: round {rnd + 1}: the SECOND_CANDIDATE variant changed the "
-                        f"kinetic energy by {drift:.3g} (relative) in an elastic gas: it is wrong; "
-                        "no speed reported",
+                        f"bench_c_transcription: round {rnd + 1}: the {v} variant is wrong: in an elastic "
+                        f"gas it changed the kinetic energy by {r['drift']:.3g} (relative) and left "
+                        f"{r['overlaps']} overlapping pairs; no speed reported",
                         file=sys.stderr,
                     )
                     return 1
-                row.update(
-                    variant=v["rate_Mps"] * 1e6,
-                    variant_ratio=v["rate_Mps"] * 1e6 / got["c"],
-                    promoted_per_stale=v["promoted"] / max(v["stale"], 1),
-                    partial_after_stale_per_crossing=v["partial_after_stale"] / max(v["crossings"], 1),
+                row[v] = dict(
+                    rate=r["rate_Mps"] * 1e6,
+                    ratio=r["rate_Mps"] * 1e6 / c_rate,
+                    collisions_per_time_ratio=r["per_time"] / c_per_time,
+                    drift=r["drift"],
+                    crossings_per_collision=r["crossings"] / max(r["collisions"], 1),
                 )
+                if v == "second-candidate":
+                    row[v]["promoted_per_stale"] = r["promoted"] / max(r["stale"], 1)
                 text += (
-                    f"; variant {row['variant'] / 1e6:.3f} M/s, variant / C {row['variant_ratio']:.3f} "
-                    f"({row['promoted_per_stale']:.0%} of stale candidates replaced, "
-                    f"energy kept to {drift:.1e})"
+                    f"; {v} {r['rate_Mps']:.3f} M/s, / C {row[v]['ratio']:.3f} (collision rate in time "
+                    f"{row[v]['collisions_per_time_ratio']:.4f} of C's, energy kept to {r['drift']:.1e}, "
+                    "no overlaps)"
                 )
             rows.append(row)
             if not a.json:
                 print(text, flush=True)
 
-    def med_q(key):
-        vals = [r[key] for r in rows]
+    def med_q(vals):
+        vals = list(vals)
         q = statistics.quantiles(vals, n=4) if len(vals) >= 2 else [vals[0]] * 3
         return statistics.median(vals), q[0], q[2]
 
-    m, q1, q3 = med_q("ratio")
+    m, q1, q3 = med_q(r["ratio"] for r in rows)
     summary = dict(
         n=a.n,
         packing_fraction=a.packing_fraction,
@@ -260,11 +305,12 @@ def main(argv=None) -> int:
         median_ratio=m,
         q1=q1,
         q3=q3,
+        variants={},
         rounds=rows,
     )
-    if variant:
-        vm, vq1, vq3 = med_q("variant_ratio")
-        summary.update(median_variant_ratio=vm, variant_q1=vq1, variant_q3=vq3)
+    for v in variants:
+        vm, vq1, vq3 = med_q(r[v]["ratio"] for r in rows)
+        summary["variants"][v] = dict(median_ratio=vm, q1=vq1, q3=vq3)
     if a.json:
         print(json.dumps(summary))
     else:
@@ -274,8 +320,10 @@ def main(argv=None) -> int:
             f"(medians); numba / C {m:.3f} (quartiles {q1:.3f}-{q3:.3f}); every round's final states "
             "bit for bit the same"
         )
-        if variant:
-            print(f"SECOND_CANDIDATE variant / C: {vm:.3f} (quartiles {vq1:.3f}-{vq3:.3f})")
+        for v, d in summary["variants"].items():
+            print(
+                f"{v} ({VARIANTS[v][1]}) / C: {d['median_ratio']:.3f} (quartiles {d['q1']:.3f}-{d['q3']:.3f})"
+            )
     return 0
 
 

@@ -23,7 +23,17 @@
  * second one when the second's partner has not collided either, at its pop (no rescan) or at a
  * crossing (a scan of the 9 new cells instead of all 27). This is the "fewer full predictions" lever
  * of docs/performance-notes.md; its line adds "promoted P partial_after_stale S2".
+ *
+ * Compiled with -DHALF_CELLS it is another design, also not bit for bit: cells of at least half the
+ * largest diameter (so the 125 cells within two of a sphere's hold every possible partner), an
+ * occupancy bit per cell, one 64-bit word per 64 cells of a row, and a walk that visits only the
+ * occupied cells of each of the 25 rows (predict3_half): about 7.5 candidates per prediction instead
+ * of 13, for twice the crossings. At the start it moves every sphere to the time of the next event,
+ * re-cells them, predicts all and rebuilds the event tree; its line adds "cells_per_side M".
  */
+#if defined(SECOND_CANDIDATE) && defined(HALF_CELLS)
+#error "loop3.c: one variant at a time (SECOND_CANDIDATE or HALF_CELLS)"
+#endif
 #include <math.h>
 #include <stdint.h>
 #include <stdio.h>
@@ -45,13 +55,20 @@ static int64_t *off;
 static int64_t n, nc, noff;
 static double w, L;
 static double dissipated;
-static idx sk[27];
+#ifdef HALF_CELLS
+#define STENCIL 125
+static uint64_t *occ;  /* occupancy: row r = cz nc + cy, word cx / 64, bit cx % 64 */
+static int64_t words;  /* words per row, one of them padding */
+#else
+#define STENCIL 27
+#endif
+static idx sk[STENCIL];
+static double ss[STENCIL][3];
 #ifdef SECOND_CANDIDATE
 static double *Q2;                   /* second-earliest contact time of each sphere */
 static idx *I2;                      /* its partner and the partner's collision count then */
 static int64_t n_promoted, n_partial2;
 #endif
-static double ss[27][3];
 
 /* _pick and _min8: the first smallest of 8 keys, by selects */
 static inline void pick(double vl, int il, double vr, int ir, double *v, int *ix) {
@@ -226,7 +243,7 @@ static inline double predict3_second(int64_t i, double t, int kind) {
     Ii[XK] = kx;
     int64_t x0 = cx - 1, x1 = cx + 1, y0 = cy - 1, y1 = cy + 1, z0 = cz - 1, z1 = cz + 1;
     double best = INFINITY, best2 = INFINITY;
-    idx bp = -1, bpc = 0, bp2 = -1, bpc2 = 0, j = Ii[CP], j2 = I2[2 * i];
+    idx bp = -1, bpc = 0, bp2 = -1, bpc2 = 0, j = Ii[CP], j2 = I2[2 * i], old_first = -1;
     int ok1 = j >= 0 && I[(int64_t)j * NI + CC] == Ii[CPC];
     int ok2 = j2 >= 0 && I[(int64_t)j2 * NI + CC] == I2[2 * i + 1];
     if (kind != FULL && nc >= 4 && !ok1 && ok2) { /* the first went stale: the second takes its place */
@@ -237,9 +254,10 @@ static inline double predict3_second(int64_t i, double t, int kind) {
         ok2 = 0;
         n_partial2++;
     }
-    if (kind != FULL && nc >= 4 && ok1) {
+    int partial = kind != FULL && nc >= 4 && ok1;
+    if (partial) {
         best = Qi[CT] - t;
-        bp = Ii[CP];
+        bp = old_first = Ii[CP];
         bpc = Ii[CPC];
         if (ok2) {
             best2 = Q2[i] - t;
@@ -313,6 +331,10 @@ static inline double predict3_second(int64_t i, double t, int kind) {
             k = I[(int64_t)k * NI + NXT];
         }
     }
+    /* after a partial scan without a valid second, a second from the new cells is not known to be
+       the earliest left: contacts found before it (third and later) were not kept. Only the old
+       first, pushed down by a new first, is. */
+    if (partial && !ok2 && bp2 != old_first) bp2 = -1;
     double ct = bp >= 0 ? t + best : INFINITY;
     Qi[CT] = ct;
     Ii[CP] = bp;
@@ -325,6 +347,136 @@ static inline double predict3_second(int64_t i, double t, int kind) {
 #define PREDICT predict3_second
 #else
 #define PREDICT predict3
+#endif
+
+#ifdef HALF_CELLS
+static inline void occ_set(int64_t c) { occ[(c / nc) * words + ((c % nc) >> 6)] |= 1ull << ((c % nc) & 63); }
+static inline void occ_clear(int64_t c) { occ[(c / nc) * words + ((c % nc) >> 6)] &= ~(1ull << ((c % nc) & 63)); }
+
+/* the occupancy bits of cells x0..x1 (0 <= x0 <= x1 < nc, at most 5) of row r, lowest bit x0 */
+static inline uint64_t occ_window(int64_t r, int64_t x0, int64_t x1) {
+    const uint64_t *o = occ + r * words;
+    int64_t q = x0 >> 6, sh = x0 & 63;
+    uint64_t v = o[q] >> sh;
+    if (sh) v |= o[q + 1] << (64 - sh);
+    return v & ((1ull << (x1 - x0 + 1)) - 1);
+}
+
+static inline void take_cell(idx k, double sx, double sy, double sz, uint64_t *m) {
+    __builtin_prefetch(P + (int64_t)k * NCOL3);
+    __builtin_prefetch(P + (int64_t)k * NCOL3 + NCOL3 - 1);
+    __builtin_prefetch(I + (int64_t)k * NI + NXT);
+    sk[*m] = k;
+    ss[*m][0] = sx;
+    ss[*m][1] = sy;
+    ss[*m][2] = sz;
+    *m += 1;
+}
+
+/* predict3 on half-diameter cells: 125 cells (after a crossing the new layer of 25), occupied ones only */
+static inline double predict3_half(int64_t i, double t, int kind) {
+    double *Pi = P + i * NCOL3, *Qi = Q + i * NQ;
+    idx *Ii = I + i * NI;
+    int64_t c = Ii[CELL], cx = c % nc, cy = (c / nc) % nc, cz = c / (nc * nc);
+    double dtl = t - Pi[TL];
+    double xi = Pi[X] + Pi[VX] * dtl, yi = Pi[Y] + Pi[VY] * dtl, zi = Pi[Z] + Pi[VZ] * dtl;
+    double vxi = Pi[VX], vyi = Pi[VY], vzi = Pi[VZ];
+    double tx = face_time(cx, xi, vxi);
+    int kx = vxi > 0.0 ? CROSS_XP : (vxi < 0.0 ? CROSS_XM : NO_EVENT);
+    earlier_face(&tx, &kx, cy, yi, vyi, CROSS_YP, CROSS_YM);
+    earlier_face(&tx, &kx, cz, zi, vzi, CROSS_ZP, CROSS_ZM);
+    tx = tx < 0.0 ? 0.0 : tx;
+    Qi[XT] = t + tx;
+    Ii[XK] = kx;
+    int64_t x0 = cx - 2, x1 = cx + 2, y0 = cy - 2, y1 = cy + 2, z0 = cz - 2, z1 = cz + 2;
+    double best = INFINITY;
+    idx j = Ii[CP];
+    if (kind != FULL && j >= 0 && I[(int64_t)j * NI + CC] == Ii[CPC]) {
+        best = Qi[CT] - t;
+        switch (kind) {
+        case CROSS_XP: x0 = x1; break;
+        case CROSS_XM: x1 = x0; break;
+        case CROSS_YP: y0 = y1; break;
+        case CROSS_YM: y1 = y0; break;
+        case CROSS_ZP: z0 = z1; break;
+        default: z1 = z0;
+        }
+    } else {
+        Qi[CT] = INFINITY;
+        Ii[CP] = -1;
+        Ii[CPC] = 0;
+    }
+    double ri = Pi[RAD];
+    uint64_t m = 0;
+    for (int64_t nz = z0; nz <= z1; nz++) {
+        double sz = 0.0;
+        int64_t mz = nz;
+        if (mz < 0) { mz += nc; sz = -L; } else if (mz >= nc) { mz -= nc; sz = L; }
+        for (int64_t ny = y0; ny <= y1; ny++) {
+            double sy = 0.0;
+            int64_t my = ny;
+            if (my < 0) { my += nc; sy = -L; } else if (my >= nc) { my -= nc; sy = L; }
+            int64_t r = mz * nc + my, row = r * nc;
+            if (x0 >= 0 && x1 < nc) {
+                uint64_t bits = occ_window(r, x0, x1);
+                while (bits) {
+                    int b = __builtin_ctzll(bits);
+                    bits &= bits - 1;
+                    take_cell(head[row + x0 + b], 0.0, sy, sz, &m);
+                }
+            } else {
+                for (int64_t nx = x0; nx <= x1; nx++) {
+                    double sx = 0.0;
+                    int64_t mx = nx;
+                    if (mx < 0) { mx += nc; sx = -L; } else if (mx >= nc) { mx -= nc; sx = L; }
+                    idx k = head[row + mx];
+                    if (k >= 0) take_cell(k, sx, sy, sz, &m);
+                }
+            }
+        }
+    }
+    idx bp = -1, bpc = 0;
+    for (uint64_t q = 0; q < m; q++) {
+        idx k = sk[q];
+        double sx = ss[q][0], sy = ss[q][1], sz = ss[q][2];
+        while (k >= 0) {
+            const double *Pk = P + (int64_t)k * NCOL3;
+            double dtk = t - Pk[TL];
+            double dx = Pk[X] + Pk[VX] * dtk + sx - xi;
+            double dy = Pk[Y] + Pk[VY] * dtk + sy - yi;
+            double dz = Pk[Z] + Pk[VZ] * dtk + sz - zi;
+            double dvx = Pk[VX] - vxi, dvy = Pk[VY] - vyi, dvz = Pk[VZ] - vzi, sig = ri + Pk[RAD];
+            double b = dx * dvx + dy * dvy + dz * dvz;
+            double dist = dx * dx + dy * dy + dz * dz - sig * sig;
+            double v2 = dvx * dvx + dvy * dvy + dvz * dvz;
+            double disc = b * b - v2 * dist;
+            double s = dist / (-b + sqrt(disc >= 0.0 ? disc : 0.0));
+            if (dist <= 0.0) s = 0.0;
+            int take = (b < 0.0) & (dist < -2.0 * b * best) & (disc > 0.0) & (s < best);
+            idx kc = I[(int64_t)k * NI + CC];
+            if (take & (k != i)) {
+                best = s;
+                bp = k;
+                bpc = kc;
+            }
+            k = I[(int64_t)k * NI + NXT];
+        }
+    }
+    double ct;
+    if (bp < 0) {
+        bp = Ii[CP];
+        bpc = Ii[CPC];
+        ct = Qi[CT];
+    } else {
+        ct = t + best;
+    }
+    Qi[CT] = ct;
+    Ii[CP] = bp;
+    Ii[CPC] = bpc;
+    return ct < Qi[XT] ? ct : Qi[XT];
+}
+#undef PREDICT
+#define PREDICT predict3_half
 #endif
 
 static inline void move_to3(int64_t i, double t) {
@@ -361,6 +513,9 @@ static inline void cell_remove(int64_t i) {
     idx c = I[i * NI + CELL], p = I[i * NI + PRV], nx = I[i * NI + NXT];
     if (p >= 0) I[(int64_t)p * NI + NXT] = nx; else head[c] = nx;
     if (nx >= 0) I[(int64_t)nx * NI + PRV] = p;
+#ifdef HALF_CELLS
+    if (head[c] < 0) occ_clear(c);
+#endif
 }
 
 static inline void cell_insert(int64_t i, int64_t c) {
@@ -370,6 +525,9 @@ static inline void cell_insert(int64_t i, int64_t c) {
     I[i * NI + PRV] = -1;
     if (h >= 0) I[(int64_t)h * NI + PRV] = (idx)i;
     head[c] = (idx)i;
+#ifdef HALF_CELLS
+    occ_set(c);
+#endif
 }
 
 static inline void cross3(int64_t i, int kind) {
@@ -419,6 +577,46 @@ int main(int argc, char **argv) {
     fclose(f);
     int64_t max_events = atoll(argv[3]), n_ev = 0, coll = 0, cross = 0, stale = 0;
     int64_t root = off[noff - 2], iroot = root - off[1];
+#ifdef HALF_CELLS
+    {   /* every sphere to the next event's time, then half-diameter cells, predictions and the tree */
+        double tnow = tk[root], dmax = 0.0;
+        for (int64_t q = 0; q < n; q++) dmax = fmax(dmax, 2.0 * P[q * NCOL3 + RAD]);
+        nc = (int64_t)floor(L / (0.5 * dmax));
+        if (nc < 5) { fprintf(stderr, "loop3: HALF_CELLS needs a box of at least 5 half diameters\n"); return 2; }
+        w = L / (double)nc;
+        words = (nc + 63) / 64 + 1;
+        free(head);
+        head = malloc((size_t)(nc * nc * nc) * sizeof *head);
+        occ = calloc((size_t)(nc * nc * words), sizeof *occ);
+        if (!head || !occ) { fprintf(stderr, "loop3: out of memory\n"); return 2; }
+        for (int64_t q = 0; q < nc * nc * nc; q++) head[q] = -1;
+        for (int64_t q = n - 1; q >= 0; q--) {
+            double *p = P + q * NCOL3;
+            move_to3(q, tnow);
+            int64_t g[3];
+            for (int a = 0; a < 3; a++) {
+                double *x = p + (a == 0 ? X : a == 1 ? Y : Z);
+                if (*x >= L) *x -= L;
+                if (*x < 0.0) *x += L;
+                int64_t cc = (int64_t)(*x / w);
+                g[a] = cc < 0 ? 0 : (cc >= nc ? nc - 1 : cc);
+            }
+            cell_insert(q, (g[2] * nc + g[1]) * nc + g[0]);
+        }
+        for (int64_t q = 0; q < n; q++) tk[q] = predict3_half(q, tnow, FULL);
+        int64_t o1 = off[1];
+        for (int64_t lev = 1; lev < noff - 1; lev++)
+            for (int64_t k = off[lev]; k < off[lev + 1]; k++) {
+                int64_t b = off[lev - 1] + ((k - off[lev]) << TREE_SHIFT);
+                if (b >= off[lev]) break;
+                double km;
+                int c;
+                min8(tk + b, &km, &c);
+                tk[k] = km;
+                ti[k - o1] = lev == 1 ? (idx)(b + c) : ti[b + c - o1];
+            }
+    }
+#endif
 #ifdef SECOND_CANDIDATE
     Q2 = malloc((size_t)n * sizeof *Q2);
     I2 = malloc((size_t)n * 2 * sizeof *I2);
@@ -485,6 +683,9 @@ int main(int argc, char **argv) {
     printf("events %lld collisions %lld crossings %lld stale %lld cpu_s %.6f rate_Mps %.6f kinetic_energy %.17g",
            (long long)n_ev, (long long)coll, (long long)cross, (long long)stale, cpu,
            cpu > 0 ? coll / cpu / 1e6 : 0.0, ke);
+#ifdef HALF_CELLS
+    printf(" cells_per_side %lld", (long long)nc);
+#endif
 #ifdef SECOND_CANDIDATE
     printf(" promoted %lld partial_after_stale %lld", (long long)n_promoted, (long long)n_partial2);
 #endif
