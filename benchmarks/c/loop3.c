@@ -21,8 +21,10 @@
  * not bit for bit): each sphere also keeps its second-earliest contact from its last scan
  * (predict3_second), and a stale candidate (its partner has collided since) is replaced by that
  * second one when the second's partner has not collided either, at its pop (no rescan) or at a
- * crossing (a scan of the 9 new cells instead of all 27). This is the "fewer full predictions" lever
- * of docs/performance-notes.md; its line adds "promoted P partial_after_stale S2".
+ * crossing (a scan of the 9 new cells instead of all 27). After a partial scan that began without a
+ * valid second, a second is kept only if it is the old first pushed down (the contacts behind the
+ * old second were never stored). This is the "fewer full predictions" lever of
+ * docs/performance-notes.md; its line adds "promoted P partial_after_stale S2".
  *
  * Compiled with -DHALF_CELLS it is another design, also not bit for bit: cells of at least half the
  * largest diameter (so the 125 cells within two of a sphere's hold every possible partner), an
@@ -121,96 +123,138 @@ static inline void earlier_face(double *tx, int *kx, int64_t c, double x, double
     *tx = sooner ? s : *tx;
 }
 
-/* predict3: the next face crossing and the earliest contact in the 27 (after a crossing 9) cells */
-static inline double predict3(int64_t i, double t, int kind) {
-    double *Pi = P + i * NCOL3, *Qi = Q + i * NQ;
+/* A sphere as a prediction sees it: its position at the prediction's time t and its velocity */
+typedef struct {
+    double x, y, z, vx, vy, vz, r;
+    int64_t cx, cy, cz;
+} probe;
+
+/* The first part of every prediction: sphere i at time t, its cell and its next face crossing */
+static inline probe predict_start(int64_t i, double t) {
+    double *Pi = P + i * NCOL3;
     idx *Ii = I + i * NI;
-    int64_t c = Ii[CELL], cx = c % nc, cy = (c / nc) % nc, cz = c / (nc * nc);
+    int64_t c = Ii[CELL];
+    probe s;
+    s.cx = c % nc;
+    s.cy = (c / nc) % nc;
+    s.cz = c / (nc * nc);
     double dtl = t - Pi[TL];
-    double xi = Pi[X] + Pi[VX] * dtl, yi = Pi[Y] + Pi[VY] * dtl, zi = Pi[Z] + Pi[VZ] * dtl;
-    double vxi = Pi[VX], vyi = Pi[VY], vzi = Pi[VZ];
-    double tx = face_time(cx, xi, vxi);
-    int kx = vxi > 0.0 ? CROSS_XP : (vxi < 0.0 ? CROSS_XM : NO_EVENT);
-    earlier_face(&tx, &kx, cy, yi, vyi, CROSS_YP, CROSS_YM);
-    earlier_face(&tx, &kx, cz, zi, vzi, CROSS_ZP, CROSS_ZM);
+    s.x = Pi[X] + Pi[VX] * dtl;
+    s.y = Pi[Y] + Pi[VY] * dtl;
+    s.z = Pi[Z] + Pi[VZ] * dtl;
+    s.vx = Pi[VX];
+    s.vy = Pi[VY];
+    s.vz = Pi[VZ];
+    s.r = Pi[RAD];
+    double tx = face_time(s.cx, s.x, s.vx);
+    int kx = s.vx > 0.0 ? CROSS_XP : (s.vx < 0.0 ? CROSS_XM : NO_EVENT);
+    earlier_face(&tx, &kx, s.cy, s.y, s.vy, CROSS_YP, CROSS_YM);
+    earlier_face(&tx, &kx, s.cz, s.z, s.vz, CROSS_ZP, CROSS_ZM);
     tx = tx < 0.0 ? 0.0 : tx;
-    Qi[XT] = t + tx;
+    Q[i * NQ + XT] = t + tx;
     Ii[XK] = kx;
-    int64_t x0 = cx - 1, x1 = cx + 1, y0 = cy - 1, y1 = cy + 1, z0 = cz - 1, z1 = cz + 1;
-    double best = INFINITY;
-    idx j = Ii[CP];
-    if (kind != FULL && nc >= 4 && j >= 0 && I[(int64_t)j * NI + CC] == Ii[CPC]) {
-        best = Qi[CT] - t;
-        switch (kind) {
-        case CROSS_XP: x0 = x1; break;
-        case CROSS_XM: x1 = x0; break;
-        case CROSS_YP: y0 = y1; break;
-        case CROSS_YM: y1 = y0; break;
-        case CROSS_ZP: z0 = z1; break;
-        default: z1 = z0;
-        }
-    } else {
-        Qi[CT] = INFINITY;
-        Ii[CP] = -1;
-        Ii[CPC] = 0;
+    return s;
+}
+
+/* After a crossing through face `kind`: only the layer of cells that became neighbours */
+static inline void narrow_to_new_layer(int kind, int64_t *x0, int64_t *x1, int64_t *y0, int64_t *y1,
+                                       int64_t *z0, int64_t *z1) {
+    switch (kind) {
+    case CROSS_XP: *x0 = *x1; break;
+    case CROSS_XM: *x1 = *x0; break;
+    case CROSS_YP: *y0 = *y1; break;
+    case CROSS_YM: *y1 = *y0; break;
+    case CROSS_ZP: *z0 = *z1; break;
+    default: *z1 = *z0;
     }
-    double ri = Pi[RAD];
-    /* pass 1: the first sphere of each non-empty cell and its image shift, rows prefetched */
+}
+
+/* contact3: the branch-free pair test; (dx, dy, dz) partner minus sphere, (dvx, dvy, dvz) the same */
+static inline int contact3(double dx, double dy, double dz, double dvx, double dvy, double dvz, double sig,
+                           double best, double *s) {
+    double b = dx * dvx + dy * dvy + dz * dvz;
+    double dist = dx * dx + dy * dy + dz * dz - sig * sig;
+    double v2 = dvx * dvx + dvy * dvy + dvz * dvz;
+    double disc = b * b - v2 * dist;
+    double t = dist / (-b + sqrt(disc >= 0.0 ? disc : 0.0)); /* max(disc, 0.0) */
+    if (dist <= 0.0) t = 0.0;
+    *s = t;
+    return (b < 0.0) & (dist < -2.0 * b * best) & (disc > 0.0) & (t < best);
+}
+
+/* sphere k's contact with the probe, as contact3 sees it: k at time t, its image shifted by s[3] */
+static inline int pair_test(const probe *p, idx k, double t, const double *sh, double best, double *s) {
+    const double *Pk = P + (int64_t)k * NCOL3;
+    double dtk = t - Pk[TL];
+    double dx = Pk[X] + Pk[VX] * dtk + sh[0] - p->x;
+    double dy = Pk[Y] + Pk[VY] * dtk + sh[1] - p->y;
+    double dz = Pk[Z] + Pk[VZ] * dtk + sh[2] - p->z;
+    return contact3(dx, dy, dz, Pk[VX] - p->vx, Pk[VY] - p->vy, Pk[VZ] - p->vz, p->r + Pk[RAD], best, s);
+}
+
+/* a cell index one layer or two outside the box wrapped in, and the image shift that goes with it */
+static inline int64_t wrap(int64_t c, double *shift) {
+    *shift = 0.0;
+    if (c < 0) { c += nc; *shift = -L; } else if (c >= nc) { c -= nc; *shift = L; }
+    return c;
+}
+
+static inline void take_cell(idx k, double sx, double sy, double sz, uint64_t *m) {
+    int64_t kk = k > 0 ? k : 0; /* an empty cell prefetches row 0 */
+    __builtin_prefetch(P + kk * NCOL3);
+    __builtin_prefetch(P + kk * NCOL3 + NCOL3 - 1);
+    __builtin_prefetch(I + kk * NI + NXT);
+    sk[*m] = k;
+    ss[*m][0] = sx;
+    ss[*m][1] = sy;
+    ss[*m][2] = sz;
+}
+
+/* pass 1 of predict3: the first sphere of each non-empty cell of x0..x1 (and y, z) and its image shift,
+   compacted into sk/ss without a branch on emptiness, rows prefetched; returns their number */
+static inline uint64_t first_pass(int64_t x0, int64_t x1, int64_t y0, int64_t y1, int64_t z0, int64_t z1) {
     uint64_t m = 0;
     for (int64_t nz = z0; nz <= z1; nz++) {
-        double sz = 0.0;
-        int64_t mz = nz;
-        if (mz < 0) { mz += nc; sz = -L; } else if (mz >= nc) { mz -= nc; sz = L; }
+        double sz;
+        int64_t mz = wrap(nz, &sz);
         for (int64_t ny = y0; ny <= y1; ny++) {
-            double sy = 0.0;
-            int64_t my = ny;
-            if (my < 0) { my += nc; sy = -L; } else if (my >= nc) { my -= nc; sy = L; }
+            double sy;
+            int64_t my = wrap(ny, &sy);
             int64_t row = (mz * nc + my) * nc;
             for (int64_t nx = x0; nx <= x1; nx++) {
-                double sx = 0.0;
-                int64_t mx = nx;
-                if (mx < 0) { mx += nc; sx = -L; } else if (mx >= nc) { mx -= nc; sx = L; }
+                double sx;
+                int64_t mx = wrap(nx, &sx);
                 idx k = head[(uint64_t)(row + mx)];
-                int64_t kk = k > 0 ? k : 0;
-                __builtin_prefetch(P + kk * NCOL3);
-                __builtin_prefetch(P + kk * NCOL3 + NCOL3 - 1);
-                __builtin_prefetch(I + kk * NI + NXT);
-                sk[m] = k;
-                ss[m][0] = sx;
-                ss[m][1] = sy;
-                ss[m][2] = sz;
+                take_cell(k, sx, sy, sz, &m);
                 m += k >= 0 ? 1 : 0;
             }
         }
     }
-    /* pass 2: contact3 over those cells' lists */
-    idx bp = -1, bpc = 0;
+    return m;
+}
+
+/* pass 2: the pair test over the lists of the m cells in sk/ss; the earliest contact below best */
+static inline void second_pass(int64_t i, const probe *p, double t, uint64_t m, double *best, idx *bp, idx *bpc) {
     for (uint64_t q = 0; q < m; q++) {
         idx k = sk[q];
-        double sx = ss[q][0], sy = ss[q][1], sz = ss[q][2];
         while (k >= 0) {
-            const double *Pk = P + (int64_t)k * NCOL3;
-            double dtk = t - Pk[TL];
-            double dx = Pk[X] + Pk[VX] * dtk + sx - xi;
-            double dy = Pk[Y] + Pk[VY] * dtk + sy - yi;
-            double dz = Pk[Z] + Pk[VZ] * dtk + sz - zi;
-            double dvx = Pk[VX] - vxi, dvy = Pk[VY] - vyi, dvz = Pk[VZ] - vzi, sig = ri + Pk[RAD];
-            double b = dx * dvx + dy * dvy + dz * dvz;
-            double dist = dx * dx + dy * dy + dz * dz - sig * sig;
-            double v2 = dvx * dvx + dvy * dvy + dvz * dvz;
-            double disc = b * b - v2 * dist;
-            double s = dist / (-b + sqrt(disc >= 0.0 ? disc : 0.0)); /* max(disc, 0.0) */
-            if (dist <= 0.0) s = 0.0;
-            int take = (b < 0.0) & (dist < -2.0 * b * best) & (disc > 0.0) & (s < best);
+            double s;
+            int take = pair_test(p, k, t, ss[q], *best, &s);
             idx kc = I[(int64_t)k * NI + CC];
             if (take & (k != i)) {
-                best = s;
-                bp = k;
-                bpc = kc;
+                *best = s;
+                *bp = k;
+                *bpc = kc;
             }
             k = I[(int64_t)k * NI + NXT];
         }
     }
+}
+
+/* the end of predict3: the candidate stored (the old one again when none was found), the event time */
+static inline double predict_end(int64_t i, double t, double best, idx bp, idx bpc) {
+    double *Qi = Q + i * NQ;
+    idx *Ii = I + i * NI;
     double ct;
     if (bp < 0) {
         bp = Ii[CP];
@@ -225,23 +269,34 @@ static inline double predict3(int64_t i, double t, int kind) {
     return ct < Qi[XT] ? ct : Qi[XT];
 }
 
+/* predict3: the next face crossing and the earliest contact in the 27 (after a crossing 9) cells */
+static inline double predict3(int64_t i, double t, int kind) {
+    probe p = predict_start(i, t);
+    idx *Ii = I + i * NI;
+    int64_t x0 = p.cx - 1, x1 = p.cx + 1, y0 = p.cy - 1, y1 = p.cy + 1, z0 = p.cz - 1, z1 = p.cz + 1;
+    double best = INFINITY;
+    idx j = Ii[CP];
+    if (kind != FULL && nc >= 4 && j >= 0 && I[(int64_t)j * NI + CC] == Ii[CPC]) {
+        best = Q[i * NQ + CT] - t;
+        narrow_to_new_layer(kind, &x0, &x1, &y0, &y1, &z0, &z1);
+    } else {
+        Q[i * NQ + CT] = INFINITY;
+        Ii[CP] = -1;
+        Ii[CPC] = 0;
+    }
+    uint64_t m = first_pass(x0, x1, y0, y1, z0, z1);
+    idx bp = -1, bpc = 0;
+    second_pass(i, &p, t, m, &best, &bp, &bpc);
+    return predict_end(i, t, best, bp, bpc);
+}
+
 #ifdef SECOND_CANDIDATE
 /* predict3 keeping the two earliest contacts; the second is promoted where the first went stale */
 static inline double predict3_second(int64_t i, double t, int kind) {
-    double *Pi = P + i * NCOL3, *Qi = Q + i * NQ;
+    probe p = predict_start(i, t);
+    double *Qi = Q + i * NQ;
     idx *Ii = I + i * NI;
-    int64_t c = Ii[CELL], cx = c % nc, cy = (c / nc) % nc, cz = c / (nc * nc);
-    double dtl = t - Pi[TL];
-    double xi = Pi[X] + Pi[VX] * dtl, yi = Pi[Y] + Pi[VY] * dtl, zi = Pi[Z] + Pi[VZ] * dtl;
-    double vxi = Pi[VX], vyi = Pi[VY], vzi = Pi[VZ];
-    double tx = face_time(cx, xi, vxi);
-    int kx = vxi > 0.0 ? CROSS_XP : (vxi < 0.0 ? CROSS_XM : NO_EVENT);
-    earlier_face(&tx, &kx, cy, yi, vyi, CROSS_YP, CROSS_YM);
-    earlier_face(&tx, &kx, cz, zi, vzi, CROSS_ZP, CROSS_ZM);
-    tx = tx < 0.0 ? 0.0 : tx;
-    Qi[XT] = t + tx;
-    Ii[XK] = kx;
-    int64_t x0 = cx - 1, x1 = cx + 1, y0 = cy - 1, y1 = cy + 1, z0 = cz - 1, z1 = cz + 1;
+    int64_t x0 = p.cx - 1, x1 = p.cx + 1, y0 = p.cy - 1, y1 = p.cy + 1, z0 = p.cz - 1, z1 = p.cz + 1;
     double best = INFINITY, best2 = INFINITY;
     idx bp = -1, bpc = 0, bp2 = -1, bpc2 = 0, j = Ii[CP], j2 = I2[2 * i], old_first = -1;
     int ok1 = j >= 0 && I[(int64_t)j * NI + CC] == Ii[CPC];
@@ -264,61 +319,15 @@ static inline double predict3_second(int64_t i, double t, int kind) {
             bp2 = j2;
             bpc2 = I2[2 * i + 1];
         }
-        switch (kind) {
-        case CROSS_XP: x0 = x1; break;
-        case CROSS_XM: x1 = x0; break;
-        case CROSS_YP: y0 = y1; break;
-        case CROSS_YM: y1 = y0; break;
-        case CROSS_ZP: z0 = z1; break;
-        default: z1 = z0;
-        }
+        narrow_to_new_layer(kind, &x0, &x1, &y0, &y1, &z0, &z1);
     }
-    double ri = Pi[RAD];
-    uint64_t m = 0;
-    for (int64_t nz = z0; nz <= z1; nz++) {
-        double sz = 0.0;
-        int64_t mz = nz;
-        if (mz < 0) { mz += nc; sz = -L; } else if (mz >= nc) { mz -= nc; sz = L; }
-        for (int64_t ny = y0; ny <= y1; ny++) {
-            double sy = 0.0;
-            int64_t my = ny;
-            if (my < 0) { my += nc; sy = -L; } else if (my >= nc) { my -= nc; sy = L; }
-            int64_t row = (mz * nc + my) * nc;
-            for (int64_t nx = x0; nx <= x1; nx++) {
-                double sx = 0.0;
-                int64_t mx = nx;
-                if (mx < 0) { mx += nc; sx = -L; } else if (mx >= nc) { mx -= nc; sx = L; }
-                idx k = head[(uint64_t)(row + mx)];
-                int64_t kk = k > 0 ? k : 0;
-                __builtin_prefetch(P + kk * NCOL3);
-                __builtin_prefetch(P + kk * NCOL3 + NCOL3 - 1);
-                __builtin_prefetch(I + kk * NI + NXT);
-                sk[m] = k;
-                ss[m][0] = sx;
-                ss[m][1] = sy;
-                ss[m][2] = sz;
-                m += k >= 0 ? 1 : 0;
-            }
-        }
-    }
+    uint64_t m = first_pass(x0, x1, y0, y1, z0, z1);
     for (uint64_t q = 0; q < m; q++) {
         idx k = sk[q];
-        double sx = ss[q][0], sy = ss[q][1], sz = ss[q][2];
         while (k >= 0) {
-            const double *Pk = P + (int64_t)k * NCOL3;
-            double dtk = t - Pk[TL];
-            double dx = Pk[X] + Pk[VX] * dtk + sx - xi;
-            double dy = Pk[Y] + Pk[VY] * dtk + sy - yi;
-            double dz = Pk[Z] + Pk[VZ] * dtk + sz - zi;
-            double dvx = Pk[VX] - vxi, dvy = Pk[VY] - vyi, dvz = Pk[VZ] - vzi, sig = ri + Pk[RAD];
-            double b = dx * dvx + dy * dvy + dz * dvz;
-            double dist = dx * dx + dy * dy + dz * dz - sig * sig;
-            double v2 = dvx * dvx + dvy * dvy + dvz * dvz;
-            double disc = b * b - v2 * dist;
-            double s = dist / (-b + sqrt(disc >= 0.0 ? disc : 0.0));
-            if (dist <= 0.0) s = 0.0;
+            double s;
             /* the cut and the test against the second: a pair may beat the second, not the first */
-            int take = (b < 0.0) & (dist < -2.0 * b * best2) & (disc > 0.0) & (s < best2);
+            int take = pair_test(&p, k, t, ss[q], best2, &s);
             idx kc = I[(int64_t)k * NI + CC];
             if (take & (k != i)) {
                 if (s < best) {
@@ -345,11 +354,7 @@ static inline double predict3_second(int64_t i, double t, int kind) {
     return ct < Qi[XT] ? ct : Qi[XT];
 }
 #define PREDICT predict3_second
-#else
-#define PREDICT predict3
-#endif
-
-#ifdef HALF_CELLS
+#elif defined(HALF_CELLS)
 static inline void occ_set(int64_t c) { occ[(c / nc) * words + ((c % nc) >> 6)] |= 1ull << ((c % nc) & 63); }
 static inline void occ_clear(int64_t c) { occ[(c / nc) * words + ((c % nc) >> 6)] &= ~(1ull << ((c % nc) & 63)); }
 
@@ -362,60 +367,28 @@ static inline uint64_t occ_window(int64_t r, int64_t x0, int64_t x1) {
     return v & ((1ull << (x1 - x0 + 1)) - 1);
 }
 
-static inline void take_cell(idx k, double sx, double sy, double sz, uint64_t *m) {
-    __builtin_prefetch(P + (int64_t)k * NCOL3);
-    __builtin_prefetch(P + (int64_t)k * NCOL3 + NCOL3 - 1);
-    __builtin_prefetch(I + (int64_t)k * NI + NXT);
-    sk[*m] = k;
-    ss[*m][0] = sx;
-    ss[*m][1] = sy;
-    ss[*m][2] = sz;
-    *m += 1;
-}
-
 /* predict3 on half-diameter cells: 125 cells (after a crossing the new layer of 25), occupied ones only */
 static inline double predict3_half(int64_t i, double t, int kind) {
-    double *Pi = P + i * NCOL3, *Qi = Q + i * NQ;
+    probe p = predict_start(i, t);
     idx *Ii = I + i * NI;
-    int64_t c = Ii[CELL], cx = c % nc, cy = (c / nc) % nc, cz = c / (nc * nc);
-    double dtl = t - Pi[TL];
-    double xi = Pi[X] + Pi[VX] * dtl, yi = Pi[Y] + Pi[VY] * dtl, zi = Pi[Z] + Pi[VZ] * dtl;
-    double vxi = Pi[VX], vyi = Pi[VY], vzi = Pi[VZ];
-    double tx = face_time(cx, xi, vxi);
-    int kx = vxi > 0.0 ? CROSS_XP : (vxi < 0.0 ? CROSS_XM : NO_EVENT);
-    earlier_face(&tx, &kx, cy, yi, vyi, CROSS_YP, CROSS_YM);
-    earlier_face(&tx, &kx, cz, zi, vzi, CROSS_ZP, CROSS_ZM);
-    tx = tx < 0.0 ? 0.0 : tx;
-    Qi[XT] = t + tx;
-    Ii[XK] = kx;
-    int64_t x0 = cx - 2, x1 = cx + 2, y0 = cy - 2, y1 = cy + 2, z0 = cz - 2, z1 = cz + 2;
+    int64_t x0 = p.cx - 2, x1 = p.cx + 2, y0 = p.cy - 2, y1 = p.cy + 2, z0 = p.cz - 2, z1 = p.cz + 2;
     double best = INFINITY;
     idx j = Ii[CP];
     if (kind != FULL && j >= 0 && I[(int64_t)j * NI + CC] == Ii[CPC]) {
-        best = Qi[CT] - t;
-        switch (kind) {
-        case CROSS_XP: x0 = x1; break;
-        case CROSS_XM: x1 = x0; break;
-        case CROSS_YP: y0 = y1; break;
-        case CROSS_YM: y1 = y0; break;
-        case CROSS_ZP: z0 = z1; break;
-        default: z1 = z0;
-        }
+        best = Q[i * NQ + CT] - t;
+        narrow_to_new_layer(kind, &x0, &x1, &y0, &y1, &z0, &z1);
     } else {
-        Qi[CT] = INFINITY;
+        Q[i * NQ + CT] = INFINITY;
         Ii[CP] = -1;
         Ii[CPC] = 0;
     }
-    double ri = Pi[RAD];
     uint64_t m = 0;
     for (int64_t nz = z0; nz <= z1; nz++) {
-        double sz = 0.0;
-        int64_t mz = nz;
-        if (mz < 0) { mz += nc; sz = -L; } else if (mz >= nc) { mz -= nc; sz = L; }
+        double sz;
+        int64_t mz = wrap(nz, &sz);
         for (int64_t ny = y0; ny <= y1; ny++) {
-            double sy = 0.0;
-            int64_t my = ny;
-            if (my < 0) { my += nc; sy = -L; } else if (my >= nc) { my -= nc; sy = L; }
+            double sy;
+            int64_t my = wrap(ny, &sy);
             int64_t r = mz * nc + my, row = r * nc;
             if (x0 >= 0 && x1 < nc) {
                 uint64_t bits = occ_window(r, x0, x1);
@@ -423,60 +396,25 @@ static inline double predict3_half(int64_t i, double t, int kind) {
                     int b = __builtin_ctzll(bits);
                     bits &= bits - 1;
                     take_cell(head[row + x0 + b], 0.0, sy, sz, &m);
+                    m++;
                 }
             } else {
                 for (int64_t nx = x0; nx <= x1; nx++) {
-                    double sx = 0.0;
-                    int64_t mx = nx;
-                    if (mx < 0) { mx += nc; sx = -L; } else if (mx >= nc) { mx -= nc; sx = L; }
+                    double sx;
+                    int64_t mx = wrap(nx, &sx);
                     idx k = head[row + mx];
-                    if (k >= 0) take_cell(k, sx, sy, sz, &m);
+                    if (k >= 0) take_cell(k, sx, sy, sz, &m), m++;
                 }
             }
         }
     }
     idx bp = -1, bpc = 0;
-    for (uint64_t q = 0; q < m; q++) {
-        idx k = sk[q];
-        double sx = ss[q][0], sy = ss[q][1], sz = ss[q][2];
-        while (k >= 0) {
-            const double *Pk = P + (int64_t)k * NCOL3;
-            double dtk = t - Pk[TL];
-            double dx = Pk[X] + Pk[VX] * dtk + sx - xi;
-            double dy = Pk[Y] + Pk[VY] * dtk + sy - yi;
-            double dz = Pk[Z] + Pk[VZ] * dtk + sz - zi;
-            double dvx = Pk[VX] - vxi, dvy = Pk[VY] - vyi, dvz = Pk[VZ] - vzi, sig = ri + Pk[RAD];
-            double b = dx * dvx + dy * dvy + dz * dvz;
-            double dist = dx * dx + dy * dy + dz * dz - sig * sig;
-            double v2 = dvx * dvx + dvy * dvy + dvz * dvz;
-            double disc = b * b - v2 * dist;
-            double s = dist / (-b + sqrt(disc >= 0.0 ? disc : 0.0));
-            if (dist <= 0.0) s = 0.0;
-            int take = (b < 0.0) & (dist < -2.0 * b * best) & (disc > 0.0) & (s < best);
-            idx kc = I[(int64_t)k * NI + CC];
-            if (take & (k != i)) {
-                best = s;
-                bp = k;
-                bpc = kc;
-            }
-            k = I[(int64_t)k * NI + NXT];
-        }
-    }
-    double ct;
-    if (bp < 0) {
-        bp = Ii[CP];
-        bpc = Ii[CPC];
-        ct = Qi[CT];
-    } else {
-        ct = t + best;
-    }
-    Qi[CT] = ct;
-    Ii[CP] = bp;
-    Ii[CPC] = bpc;
-    return ct < Qi[XT] ? ct : Qi[XT];
+    second_pass(i, &p, t, m, &best, &bp, &bpc);
+    return predict_end(i, t, best, bp, bpc);
 }
-#undef PREDICT
 #define PREDICT predict3_half
+#else
+#define PREDICT predict3
 #endif
 
 static inline void move_to3(int64_t i, double t) {

@@ -32,6 +32,17 @@ def _script():
     return mod
 
 
+def _with_source_changed(tmp_path, old, new):
+    """The script, with its loop3.c replaced by a copy in which ``old`` (once in it) reads ``new``."""
+    mod = _script()
+    src = mod.SOURCE.read_text()
+    assert src.count(old) == 1
+    changed = tmp_path / "loop3.c"
+    changed.write_text(src.replace(old, new))
+    mod.SOURCE = changed
+    return mod
+
+
 def test_the_c_loop_ends_bit_for_bit_where_the_engine_does_and_the_variants_are_the_same_gas(capsys):
     # 600 spheres in a box of 6 cells a side: crossings, stale candidates, partial scans and
     # periodic images all occur within 20000 events
@@ -55,13 +66,8 @@ def test_the_c_loop_ends_bit_for_bit_where_the_engine_does_and_the_variants_are_
 
 
 def test_a_transcription_that_no_longer_matches_the_engine_gets_no_speed(tmp_path, capsys):
-    mod = _script()
-    src = mod.SOURCE.read_text()
     old = "double dp = -m12 * (1.0 + r) * vn;"
-    assert src.count(old) == 1
-    changed = tmp_path / "loop3.c"
-    changed.write_text(src.replace(old, "double dp = -m12 * (1.0 + r) * vn * 0.999;"))
-    mod.SOURCE = changed
+    mod = _with_source_changed(tmp_path, old, "double dp = -m12 * (1.0 + r) * vn * 0.999;")
     rc = mod.main([*SMALL, "--cc", CC])
     out = capsys.readouterr()
     assert rc == 1
@@ -72,13 +78,8 @@ def test_a_transcription_that_no_longer_matches_the_engine_gets_no_speed(tmp_pat
 def test_a_variant_that_misses_collisions_is_refused(tmp_path, capsys):
     # half-diameter cells walked only one cell around (27 instead of 125): partners are missed,
     # spheres pass through each other, and the overlap check must say so
-    mod = _script()
-    src = mod.SOURCE.read_text()
-    old = "x0 = cx - 2, x1 = cx + 2, y0 = cy - 2, y1 = cy + 2, z0 = cz - 2, z1 = cz + 2;"
-    assert src.count(old) == 1
-    changed = tmp_path / "loop3.c"
-    changed.write_text(src.replace(old, old.replace("2", "1")))
-    mod.SOURCE = changed
+    old = "x0 = p.cx - 2, x1 = p.cx + 2, y0 = p.cy - 2, y1 = p.cy + 2, z0 = p.cz - 2, z1 = p.cz + 2;"
+    mod = _with_source_changed(tmp_path, old, old.replace("2", "1"))
     rc = mod.main([*SMALL, "--cc", CC, "--variant", "half-cells"])
     out = capsys.readouterr()
     assert rc == 1
