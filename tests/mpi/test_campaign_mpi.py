@@ -60,10 +60,12 @@ def catalogue_rows(out):
         return c.rows(), c.meta()
 
 
-def assert_two_ranks_worked(rows, meta):
+def assert_two_ranks_worked(rows, meta, statuses=("done",)):
     assert meta["ranks"] == 2, "the job did not run on two MPI ranks"
-    ranks = {r.rank for r in rows if r.status == "done"}
-    assert ranks == {0, 1}, f"runs were done by ranks {ranks}, expected both 0 and 1"
+    ranks = {r.rank for r in rows if r.status in statuses}
+    assert ranks == {0, 1}, (
+        f"runs ({'/'.join(statuses)}) were handled by ranks {ranks}, expected both 0 and 1"
+    )
 
 
 def test_two_rank_campaign_completes_and_files_match_the_catalogue(tmp_path):
@@ -173,7 +175,9 @@ def test_failing_runs_are_isolated_and_the_exit_code_is_nonzero(tmp_path):
     assert p.returncode == 1, p.stderr
     assert "4/6 runs done, 2 FAILED" in p.stderr
     rows, meta = catalogue_rows(out)
-    assert_two_ranks_worked(rows, meta)
+    # both ranks handled runs, done or failed: the rank whose helper process was killed respawns it,
+    # and on a loaded machine rank 0 may finish every remaining run meanwhile (seen once, session 19)
+    assert_two_ranks_worked(rows, meta, statuses=("done", "failed"))
     by_label = {r.label: r for r in rows}
     assert by_label["runs[0]"].status == "failed"
     assert "Scene.packing_fraction = 0.95 is invalid" in by_label["runs[0]"].error
