@@ -24,9 +24,10 @@ and not bit for bit, runs it from the same state in each round and reports its s
 C program's: ``second-candidate`` (each sphere keeps its second-earliest contact, which replaces a
 candidate gone stale: fewer full predictions) and ``half-cells`` (cells of half a diameter, the 125
 around a sphere walked by occupancy bits: fewer candidates, twice the crossings). A variant must keep
-the elastic gas's kinetic energy (relative change <= 1e-9) and leave no overlapping pair (exit code 1
-otherwise); its collisions per unit of simulated time are printed against the transcription's (the
-same gas: they agree to a few 0.1 %).
+the elastic gas's kinetic energy (relative change <= 1e-9) and leave no overlapping pair (its end
+state is put into a scratch ``Simulation`` with ``set_state``, which refuses overlaps beyond 1e-12 of
+a diameter; exit code 1 otherwise); its collisions per unit of simulated time are printed against
+the transcription's (the same gas: they agree to a few 0.1 %).
 
 Printed: per round both rates (collisions per CPU-second; the C program times its loop alone) and
 the ratio numba / C; then the median ratio and its quartiles. Needs a C compiler; not a test
@@ -39,6 +40,7 @@ from __future__ import annotations
 import argparse
 import functools
 import json
+import math
 import os
 import shlex
 import shutil
@@ -89,13 +91,6 @@ def _run_c(exe: Path, state_in: Path, state_out: Path, events: int) -> dict[str,
     return {k: float(v) for k, v in zip(f[0::2], f[1::2])}
 
 
-def _kinetic_energy(P: np.ndarray) -> float:
-    from solver import engine as E
-
-    v2 = P[:, E.VX] ** 2 + P[:, E.VY] ** 2 + P[:, E.VZ] ** 2
-    return float(np.sum(0.5 / P[:, E.IMASS] * v2))
-
-
 def _dump(sim, path: Path) -> None:
     """The loop's state in loop3.c's input format (header, then the arrays, C order)."""
     arrays = (
@@ -137,26 +132,24 @@ VARIANTS = {
 }
 
 
-def _overlaps(P: np.ndarray, t: float, L: float) -> int:
-    """Pairs closer than contact (by more than 1e-9 of it) with every sphere moved to time t."""
-    from scipy.spatial import cKDTree
-
+def _variant_check(check, sim, P: np.ndarray, t: float, k0: float) -> tuple[float, str]:
+    """A variant's end state put into the scratch Simulation ``check`` at time t: the relative change
+    of the kinetic energy from ``k0`` (:meth:`Simulation.kinetic_energy`) and, if spheres overlap,
+    :meth:`Simulation.set_state`'s refusal (beyond 1e-12 of a diameter), else ``""``."""
     from solver import engine as E
 
     dt = t - P[:, E.TL]
     x = np.stack(
         [P[:, E.X] + P[:, E.VX] * dt, P[:, E.Y] + P[:, E.VY] * dt, P[:, E.Z] + P[:, E.VZ] * dt], axis=1
     )
-    x = np.mod(x, L)
-    x[x >= L] -= L
-    rad = P[:, E.RAD]
-    pairs = cKDTree(x, boxsize=L).query_pairs(2.0 * float(rad.max()), output_type="ndarray")
-    if len(pairs) == 0:
-        return 0
-    d = x[pairs[:, 0]] - x[pairs[:, 1]]
-    d -= L * np.round(d / L)
-    gap = np.sqrt(np.sum(d * d, axis=1)) - (rad[pairs[:, 0]] + rad[pairs[:, 1]]) * (1.0 - 1e-9)
-    return int(np.sum(gap < 0.0))
+    pos, vel = np.empty_like(x), np.empty_like(x)
+    pos[sim.ids] = x  # rows -> particle ids
+    vel[sim.ids] = P[:, [E.VX, E.VY, E.VZ]]
+    try:
+        check.set_state(pos, vel)
+    except ValueError as e:
+        return math.nan, str(e)
+    return abs(check.kinetic_energy() - k0) / k0, ""
 
 
 def main(argv=None) -> int:
@@ -201,6 +194,7 @@ def main(argv=None) -> int:
         raise SystemExit("bench_c_transcription: the rows were re-sorted (ranked ties): use a smaller --warm")
     kernel = sim._kernel(1.0, 0.0)
     root = int(sim.toff[-2])
+    check = Simulation(scene, neighbour_list=False) if variants else None  # the variants' end states
     rows = []
     with tempfile.TemporaryDirectory(prefix="coolgas-c-") as tmp:
         tmp = Path(tmp)
@@ -211,7 +205,7 @@ def main(argv=None) -> int:
         for rnd in range(a.rounds):
             _dump(sim, state_in)
             got.clear()
-            got["k0"] = _kinetic_energy(sim.P)
+            got["k0"] = sim.kinetic_energy()
             got["t_start"] = t_start = float(sim.tk[root])
 
             def run_numba():
@@ -231,8 +225,8 @@ def main(argv=None) -> int:
                 res = _run_c(vexe[v], state_in, variant_out, a.events)
                 out = _read_out(sim, variant_out)
                 t_end = float(out["tk"][root])
-                res["drift"] = abs(res["kinetic_energy"] - got["k0"]) / got["k0"]  # elastic: the energy stays
-                res["overlaps"] = _overlaps(out["P"], t_end, sim.L)
+                # elastic: the energy stays, and no two spheres overlap
+                res["drift"], res["overlap"] = _variant_check(check, sim, out["P"], t_end, got["k0"])
                 res["per_time"] = res["collisions"] / (t_end - got["t_start"])
                 got[v] = res
 
@@ -262,11 +256,11 @@ def main(argv=None) -> int:
             )
             for v in variants:
                 r = got[v]
-                if r["drift"] > 1e-9 or r["overlaps"]:
+                if r["overlap"] or not r["drift"] <= 1e-9:
+                    why = r["overlap"] or f"it changed the kinetic energy by {r['drift']:.3g} (relative)"
                     print(
-                        f"bench_c_transcription: round {rnd + 1}: the {v} variant is wrong: in an elastic "
-                        f"gas it changed the kinetic energy by {r['drift']:.3g} (relative) and left "
-                        f"{r['overlaps']} overlapping pairs; no speed reported",
+                        f"bench_c_transcription: round {rnd + 1}: the {v} variant is wrong in an elastic "
+                        f"gas: {why}; no speed reported",
                         file=sys.stderr,
                     )
                     return 1

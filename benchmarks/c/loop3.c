@@ -14,7 +14,7 @@
  *   STATE_IN: int64 n, nc, n_cells, n_tk, n_ti, n_off; float64 w, L; then P (n x 10 float64),
  *   Q (n x 2 float64), I (n x 8 int32), head (n_cells int32), tk (n_tk float64), ti (n_ti int32),
  *   off (n_off int64), each C-contiguous. STATE_OUT: P, Q, I, tk, ti after EVENTS events.
- *   Prints one line "events E collisions C crossings X stale S cpu_s T rate_Mps R kinetic_energy K"
+ *   Prints one line "events E collisions C crossings X stale S cpu_s T rate_Mps R"
  *   (process CPU time of the loop alone, without the file input and output).
  *
  * Compiled with -DSECOND_CANDIDATE it is instead a variant that is NOT the engine's algorithm (and
@@ -613,14 +613,8 @@ int main(int argc, char **argv) {
         }
     }
     double cpu = (double)(clock() - c0) / CLOCKS_PER_SEC;
-    double ke = 0.0;
-    for (int64_t q = 0; q < n; q++) {
-        const double *r = P + q * NCOL3;
-        ke += 0.5 / r[IMASS] * (r[VX] * r[VX] + r[VY] * r[VY] + r[VZ] * r[VZ]);
-    }
-    printf("events %lld collisions %lld crossings %lld stale %lld cpu_s %.6f rate_Mps %.6f kinetic_energy %.17g",
-           (long long)n_ev, (long long)coll, (long long)cross, (long long)stale, cpu,
-           cpu > 0 ? coll / cpu / 1e6 : 0.0, ke);
+    printf("events %lld collisions %lld crossings %lld stale %lld cpu_s %.6f rate_Mps %.6f", (long long)n_ev,
+           (long long)coll, (long long)cross, (long long)stale, cpu, cpu > 0 ? coll / cpu / 1e6 : 0.0);
 #ifdef HALF_CELLS
     printf(" cells_per_side %lld", (long long)nc);
 #endif

@@ -83,7 +83,7 @@ def test_a_variant_that_misses_collisions_is_refused(tmp_path, capsys):
     rc = mod.main([*SMALL, "--cc", CC, "--variant", "half-cells"])
     out = capsys.readouterr()
     assert rc == 1
-    assert "the half-cells variant is wrong" in out.err and "overlapping pairs" in out.err
+    assert "the half-cells variant is wrong" in out.err and "positions overlap by" in out.err
 
 
 def test_a_missing_compiler_is_named():
