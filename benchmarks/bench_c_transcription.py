@@ -125,6 +125,11 @@ def _read_out(sim, path: Path) -> dict[str, np.ndarray]:
     return out
 
 
+def _same_bytes(a: np.ndarray, b: np.ndarray) -> bool:
+    """Bit for bit equal (a -0.0 for a 0.0, or another NaN, is a difference)."""
+    return np.array_equal(np.ascontiguousarray(a).view(np.uint8), np.ascontiguousarray(b).view(np.uint8))
+
+
 #: loop3.c's variants (not the engine's algorithm, not bit for bit): option value -> (define, what)
 VARIANTS = {
     "second-candidate": ("-DSECOND_CANDIDATE", "a second candidate for stale events"),
@@ -234,12 +239,8 @@ def main(argv=None) -> int:
             for run in runs if rnd % 2 == 0 else runs[::-1]:
                 run()
             out = _read_out(sim, state_out)
-            same = all(
-                np.array_equal(out[k].view(np.uint8), np.ascontiguousarray(getattr(sim, k)).view(np.uint8))
-                for k in out
-            )
-            if not same:
-                differ = [k for k in out if not np.array_equal(out[k], getattr(sim, k))]
+            differ = [k for k in out if not _same_bytes(out[k], getattr(sim, k))]
+            if differ:
                 print(
                     f"bench_c_transcription: round {rnd + 1}: the C state differs from the engine's in "
                     f"{differ}: benchmarks/c/loop3.c no longer matches solver/engine.py (or --cflags changed "

@@ -444,7 +444,7 @@ static inline void collide3(int64_t i, int64_t j, double r) {
     b[VX] -= dp * mj * nx;
     b[VY] -= dp * mj * ny;
     b[VZ] -= dp * mj * nz;
-    dissipated += 0.5 * m12 * (1.0 - r * r) * vn * vn;
+    dissipated += 0.5 * m12 * (1.0 - r * r) * vn * vn; /* the engine's F_DISSIPATED sum: the same work */
 }
 
 static inline void cell_remove(int64_t i) {
