@@ -159,16 +159,25 @@ def _main(argv) -> int:
         p.error(f"--edmd {a.edmd}: not an executable file (build it with {build})")
     if a.n < 4 or a.collisions < 1000 or a.rounds < 1 or not (0.0 < a.packing_fraction < 0.8):
         p.error("need --n >= 4, --collisions >= 1000, --rounds >= 1 and 0 < --packing-fraction < 0.8")
-    if a.dimension == 3:
-        return _main3(a)
-    # calibrate the anchor's simulated time for the requested collisions (rate ~ steady after t ~ 1)
-    probe = run_edmd(a.edmd, a.n, a.packing_fraction, 2.0)
-    sim_time = 2.0 * a.collisions / max(probe["collisions"], 1)
-    print(f"anchor: {probe['collisions']} collisions in t = 2; t = {sim_time:.4g} per round", flush=True)
+    if a.dimension == 2:
+        # calibrate the anchor's simulated time for the requested collisions (rate ~ steady after t ~ 1)
+        probe = run_edmd(a.edmd, a.n, a.packing_fraction, 2.0)
+        sim_time = 2.0 * a.collisions / max(probe["collisions"], 1)
+        print(f"anchor: {probe['collisions']} collisions in t = 2; t = {sim_time:.4g} per round", flush=True)
+        n_anchor = a.n
+
+        def anchor(k):
+            return run_edmd(a.edmd, a.n, a.packing_fraction, sim_time, seed=1 + k)
+    else:
+        n_anchor = edmd3_n(a.n)
+
+        def anchor(k):
+            return run_edmd3(a.edmd, n_anchor, a.packing_fraction, a.collisions)
+
     rows = []
     for k in range(a.rounds):
-        e = run_edmd(a.edmd, a.n, a.packing_fraction, sim_time, seed=1 + k)
-        c = run_coolgas(a.n, a.packing_fraction, a.collisions, a.tree)
+        e = anchor(k)
+        c = run_coolgas(a.n, a.packing_fraction, a.collisions, a.tree, dimension=a.dimension)
         rows.append({"anchor": e, "coolgas": c})
         print(
             f"round {k + 1}: anchor {e['rate']:.3f} M/s ({e['collisions']} in {e['cpu_s']:.1f} s), "
@@ -178,39 +187,16 @@ def _main(argv) -> int:
         )
     ma = statistics.median(r["anchor"]["rate"] for r in rows)
     mc = statistics.median(r["coolgas"]["rate"] for r in rows)
-    nu = a.packing_fraction
-    print(f"N = {a.n}, nu = {nu}: medians anchor {ma:.3f}, coolgas {mc:.3f} M/s: {mc / ma:.2f}x")
-    if a.json:
-        print(json.dumps({"n": a.n, "packing_fraction": nu, "rounds": rows, "ratio": mc / ma}))
-    return 0
-
-
-def _main3(a) -> int:
-    """The rounds against the 3D anchor (``--dimension 3``)."""
-    n_anchor = edmd3_n(a.n)
-    rows = []
-    for k in range(a.rounds):
-        e = run_edmd3(a.edmd, n_anchor, a.packing_fraction, a.collisions)
-        c = run_coolgas(a.n, a.packing_fraction, a.collisions, a.tree, dimension=3)
-        rows.append({"anchor": e, "coolgas": c})
-        print(
-            f"round {k + 1}: anchor (N = {e['n']}) {e['rate']:.3f} M/s "
-            f"({e['collisions']} in {e['cpu_s']:.1f} s), "
-            f"coolgas {c['rate']:.3f} M/s ({c['collisions']} in {c['cpu_s']:.1f} s), "
-            f"ratio {c['rate'] / e['rate']:.2f}",
-            flush=True,
-        )
-    ma = statistics.median(r["anchor"]["rate"] for r in rows)
-    mc = statistics.median(r["coolgas"]["rate"] for r in rows)
     ratios = [r["coolgas"]["rate"] / r["anchor"]["rate"] for r in rows]
     nu = a.packing_fraction
+    at = "" if n_anchor == a.n else f" (anchor {n_anchor})"
     print(
-        f"3D, N = {a.n} (anchor {n_anchor}), nu = {nu}: medians anchor {ma:.3f}, coolgas {mc:.3f} M/s: "
+        f"{a.dimension}D, N = {a.n}{at}, nu = {nu}: medians anchor {ma:.3f}, coolgas {mc:.3f} M/s: "
         f"{mc / ma:.2f}x (rounds {min(ratios):.2f}-{max(ratios):.2f}x)"
     )
     if a.json:
-        doc = {"dimension": 3, "n": a.n, "n_anchor": n_anchor, "packing_fraction": nu, "rounds": rows}
-        print(json.dumps({**doc, "ratio": mc / ma}))
+        doc = {"dimension": a.dimension, "n": a.n, "n_anchor": n_anchor, "packing_fraction": nu}
+        print(json.dumps({**doc, "rounds": rows, "ratio": mc / ma}))
     return 0
 
 
